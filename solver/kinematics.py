@@ -1,0 +1,151 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Forward kinematics and Jacobians of the DH chain (paper eq. 1-5 and 29), written once in CasADi SX.
+
+Every numeric function here evaluates a cached casadi.Function built from the same symbolic expressions that
+the optimiser differentiates. Positions in m, angles in rad, all results in the root frame (docs/frames.md).
+"""
+from __future__ import annotations
+
+import weakref
+from collections.abc import Callable
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .model import Model
+
+__all__ = [
+    "dh_transform", "frames_sx", "forward_kinematics", "point_position", "jacobian", "end_effector_position",
+    "as_joint_array", "cached",
+]
+
+_CACHE: "weakref.WeakKeyDictionary[Model, dict]" = weakref.WeakKeyDictionary()
+
+
+def cached(model: Model, key: Any, build: Callable[[], Any]) -> Any:
+    """The object stored for (model, key), built on first use. Functions live as long as their model."""
+    store = _CACHE.setdefault(model, {})
+    if key not in store:
+        store[key] = build()
+    return store[key]
+
+
+def as_joint_array(model: Model, x: Any, name: str = "q") -> tuple[np.ndarray, bool]:
+    """Validate a joint-space array: (n,) or (samples, n), finite. Returns (2-D array, was it 1-D)."""
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of numbers") from None
+    single = a.ndim == 1
+    if single:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != model.n_dof:
+        raise ValueError(f"{name} must have shape ({model.n_dof},) or (samples, {model.n_dof}), got "
+                         f"{np.shape(x)}")
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise ValueError(f"{name} has a non-finite value at sample {bad[0]}, joint {bad[1] + 1} "
+                         f"({model.joint_names[bad[1]]})")
+    return a, single
+
+
+def dh_transform(theta: Any, d: float, a: float, alpha: float) -> ca.SX:
+    """The standard DH transform of paper eq. 2: Rz(theta) Tz(d) Tx(a) Rx(alpha), 4x4 SX."""
+    ct, st = ca.cos(theta), ca.sin(theta)
+    ca_, sa = np.cos(alpha), np.sin(alpha)
+    return ca.vertcat(
+        ca.horzcat(ct, -st * ca_, st * sa, a * ct),
+        ca.horzcat(st, ct * ca_, -ct * sa, a * st),
+        ca.horzcat(0, sa, ca_, d),
+        ca.horzcat(0, 0, 0, 1),
+    )
+
+
+def frames_sx(model: Model, q: ca.SX) -> list[ca.SX]:
+    """Root-to-frame transforms 0T_i for i = 0..n (paper eq. 3), frame 0 being the fixed DH base."""
+    T = ca.SX(model.base)
+    out = [T]
+    for i in range(model.n_dof):
+        theta_offset, d, a, alpha = model.dh[i]
+        T = T @ dh_transform(q[i] + theta_offset, d, a, alpha)
+        out.append(T)
+    return out
+
+
+def _fk_function(model: Model) -> ca.Function:
+    def build() -> ca.Function:
+        q = ca.SX.sym("q", model.n_dof)
+        return ca.Function("fk", [q], [ca.horzcat(*frames_sx(model, q))], ["q"], ["frames"])
+    return cached(model, "fk", build)
+
+
+def _point_function(model: Model, link: int) -> ca.Function:
+    """p(q, point) and the 6 x link Jacobian of eq. 29 for a point fixed in DH frame `link`."""
+    def build() -> ca.Function:
+        q = ca.SX.sym("q", model.n_dof)
+        r = ca.SX.sym("r", 3)
+        frames = frames_sx(model, q)
+        T = frames[link]
+        p = T[:3, :3] @ r + T[:3, 3]
+        Jv = ca.jacobian(p, q[:link])
+        Jw = ca.horzcat(*[frames[i][:3, 2] for i in range(link)])  # z_{i-1} for joints 1..link
+        return ca.Function(f"point_{link}", [q, r], [p, ca.vertcat(Jv, Jw)], ["q", "point"], ["p", "J"])
+    return cached(model, ("point", link), build)
+
+
+def _check_link(model: Model, link: Any) -> int:
+    if isinstance(link, bool) or not isinstance(link, (int, np.integer)) or not 0 <= int(link) <= model.n_dof:
+        raise ValueError(f"link must be an integer from 0 to {model.n_dof}, got {link!r}")
+    return int(link)
+
+
+def _check_point(point: Any) -> np.ndarray:
+    p = np.asarray(point, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"point must be 3 finite numbers (m, in the link's DH frame), got {point!r}")
+    return p
+
+
+def _evaluate(f: ca.Function, q2: np.ndarray, *args: Any) -> list[np.ndarray]:
+    """Evaluate f on each row of q2 (mapped over samples); extra arguments are the same for every row."""
+    fm = f.map(q2.shape[0]) if q2.shape[0] > 1 else f
+    out = fm(q2.T, *args)
+    return [np.array(o) for o in (out if isinstance(out, tuple) else (out,))]
+
+
+def forward_kinematics(model: Model, q: Any) -> np.ndarray:
+    """Root-to-frame transforms of DH frames 0..n: (n+1, 4, 4) for q of shape (n,), or (samples, n+1, 4, 4)."""
+    q2, single = as_joint_array(model, q)
+    (flat,) = _evaluate(_fk_function(model), q2)
+    n1 = model.n_dof + 1
+    frames = flat.reshape(4, q2.shape[0], n1, 4).transpose(1, 2, 0, 3)  # horzcat per sample
+    return frames[0] if single else frames
+
+
+def point_position(model: Model, q: Any, link: int, point: Any = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Root-frame position (m) of a point fixed in DH frame `link` (0..n): (3,) or (samples, 3)."""
+    link, p = _check_link(model, link), _check_point(point)
+    q2, single = as_joint_array(model, q)
+    (pos, _) = _evaluate(_point_function(model, link), q2, p)
+    pos = pos.T
+    return pos[0] if single else pos
+
+
+def jacobian(model: Model, q: Any, link: int, point: Any = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """The 6 x link Jacobian of paper eq. 29 for a point fixed in DH frame `link`, at one posture q (n,).
+
+    Rows 0-2: d(position)/dq_i (m/rad); rows 3-5: joint axis z_{i-1} (unit), both in the root frame, so that
+    [v; w] = J qdot[:link].
+    """
+    link, p = _check_link(model, link), _check_point(point)
+    q2, single = as_joint_array(model, q)
+    if not single:
+        raise ValueError("jacobian takes one posture q of shape (n,)")
+    _, J = _point_function(model, link)(q2[0], p)
+    return np.array(J)
+
+
+def end_effector_position(model: Model, q: Any) -> np.ndarray:
+    """Root-frame position (m) of the model's grip point: (3,) or (samples, 3)."""
+    return point_position(model, q, model.n_dof, model.end_effector)
