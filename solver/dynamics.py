@@ -23,7 +23,8 @@ from .model import Model
 
 __all__ = [
     "Load", "LOAD_PARAMS", "inverse_dynamics", "inverse_dynamics_sx", "inverse_dynamics_function",
-    "load_structure", "load_parameters", "mass_matrix", "gravity_torque", "kinetic_energy", "potential_energy",
+    "load_structure", "load_parameters", "as_states", "mass_matrix", "gravity_torque", "kinetic_energy",
+    "potential_energy",
 ]
 
 FRAMES = ("world", "link")
@@ -160,7 +161,7 @@ def inverse_dynamics_function(model: Model, structure: tuple[tuple[int, str], ..
     return cached(model, ("rnea", structure), build)
 
 
-def _states(model: Model, q: Any, qd: Any, qdd: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+def as_states(model: Model, q: Any, qd: Any, qdd: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     q2, single = as_joint_array(model, q, "q")
     qd2, _ = as_joint_array(model, qd, "qd")
     qdd2, _ = as_joint_array(model, qdd, "qdd")
@@ -176,7 +177,7 @@ def inverse_dynamics(model: Model, q: Any, qd: Any, qdd: Any, loads: Sequence[Lo
 
     q, qd, qdd: (n,) or (samples, n); returns the same shape. `stiffness` includes the joint springs.
     """
-    q2, qd2, qdd2, single = _states(model, q, qd, qdd)
+    q2, qd2, qdd2, single = as_states(model, q, qd, qdd)
     loads = tuple(loads)
     f = inverse_dynamics_function(model, load_structure(model, loads))
     if q2.shape[0] > 1:

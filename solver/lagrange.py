@@ -20,7 +20,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .dynamics import LOAD_PARAMS, Load, _states, load_parameters, load_structure
+from .dynamics import LOAD_PARAMS, Load, as_states, load_parameters, load_structure
 from .kinematics import cached, frames_sx
 from .model import Model
 
@@ -88,7 +88,7 @@ def _lagrange_function(model: Model, structure: tuple[tuple[int, str], ...]) -> 
 def lagrange_inverse_dynamics(model: Model, q: Any, qd: Any, qdd: Any, loads: Sequence[Load] = (),
                               stiffness: bool = True) -> np.ndarray:
     """Joint torques (N m) from the Lagrangian formulation; same arguments as dynamics.inverse_dynamics."""
-    q2, qd2, qdd2, single = _states(model, q, qd, qdd)
+    q2, qd2, qdd2, single = as_states(model, q, qd, qdd)
     loads = tuple(loads)
     f = _lagrange_function(model, load_structure(model, loads))
     if q2.shape[0] > 1:

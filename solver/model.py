@@ -86,29 +86,16 @@ class Model:
     def joint_names(self) -> tuple[str, ...]:
         return tuple(j.name for j in self.joints)
 
-    @property
-    def lower(self) -> np.ndarray:
-        return np.array([j.lower for j in self.joints])
+    def per_joint(self, field: str) -> np.ndarray:
+        """One Joint attribute for all joints, as an (n,) array (e.g. "lower", "torque_pos")."""
+        return np.array([getattr(j, field) for j in self.joints], dtype=float)
 
-    @property
-    def upper(self) -> np.ndarray:
-        return np.array([j.upper for j in self.joints])
-
-    @property
-    def neutral(self) -> np.ndarray:
-        return np.array([j.neutral for j in self.joints])
-
-    @property
-    def stiffness(self) -> np.ndarray:
-        return np.array([j.stiffness for j in self.joints])
-
-    @property
-    def torque_pos(self) -> np.ndarray:
-        return np.array([j.torque_pos for j in self.joints])
-
-    @property
-    def torque_neg(self) -> np.ndarray:
-        return np.array([j.torque_neg for j in self.joints])
+    lower = property(lambda self: self.per_joint("lower"), doc="Lower joint limits (n,), rad.")
+    upper = property(lambda self: self.per_joint("upper"), doc="Upper joint limits (n,), rad.")
+    neutral = property(lambda self: self.per_joint("neutral"), doc="Spring neutral angles qN (n,), rad.")
+    stiffness = property(lambda self: self.per_joint("stiffness"), doc="Joint stiffness k (n,), N m/rad.")
+    torque_pos = property(lambda self: self.per_joint("torque_pos"), doc="Max actuator torque driving q up, N m.")
+    torque_neg = property(lambda self: self.per_joint("torque_neg"), doc="Max actuator torque driving q down, N m.")
 
     @property
     def heat_pos(self) -> np.ndarray:
