@@ -98,16 +98,6 @@ class Model:
     torque_neg = property(lambda self: self.per_joint("torque_neg"), doc="Max actuator torque driving q down, N m.")
 
     @property
-    def heat_pos(self) -> np.ndarray:
-        """Maintenance-heat coefficients h_m (W per N m, paper eq. 32) for positive torques."""
-        return self.heat_scale / self.torque_pos
-
-    @property
-    def heat_neg(self) -> np.ndarray:
-        """Maintenance-heat coefficients h_m (W per N m) for negative torques."""
-        return self.heat_scale / self.torque_neg
-
-    @property
     def moving_mass(self) -> float:
         """Total mass carried by the chain's links, kg."""
         return float(sum(link.mass for link in self.links))

@@ -1,0 +1,200 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Result files (JSON, schema "santos-result/1") and the per-sample CSV export.
+
+SI units, radians; per-sample arrays are (samples, joints). docs/formats.md lists every key.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .energy import Metabolic
+from .fileio import atomic_write_text
+
+__all__ = ["Result", "ResultError", "RESULT_SCHEMA"]
+
+RESULT_SCHEMA = "santos-result/1"
+
+
+class ResultError(ValueError):
+    """A result file that cannot be read."""
+
+
+def _list(a: np.ndarray) -> Any:
+    return np.asarray(a, float).tolist()
+
+
+@dataclass
+class Result:
+    """A predicted motion with its torques, energy, hand path, constraint check and solver report."""
+
+    data: dict = field(repr=False)
+
+    # ---- the keys scripts rely on, as arrays ------------------------------------------------------------
+    @property
+    def times(self) -> np.ndarray:
+        return np.asarray(self.data["times"])
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.data["joint_names"])
+
+    @property
+    def q(self) -> np.ndarray:
+        return np.asarray(self.data["q"])
+
+    @property
+    def qd(self) -> np.ndarray:
+        return np.asarray(self.data["qd"])
+
+    @property
+    def qdd(self) -> np.ndarray:
+        return np.asarray(self.data["qdd"])
+
+    @property
+    def tau(self) -> np.ndarray:
+        return np.asarray(self.data["tau"])
+
+    @property
+    def metabolic(self) -> dict:
+        return self.data["metabolic"]
+
+    @property
+    def total_J(self) -> float:
+        return float(self.data["metabolic"]["total_J"])
+
+    @property
+    def success(self) -> bool:
+        return bool(self.data["solver"]["success"])
+
+    @property
+    def solver(self) -> dict:
+        return self.data["solver"]
+
+    @property
+    def hand(self) -> dict:
+        return self.data["hand"]
+
+    @property
+    def control_points(self) -> np.ndarray | None:
+        cp = self.data.get("spline", {}).get("control_points")
+        return None if cp is None else np.asarray(cp)
+
+    @property
+    def spline_duration(self) -> float:
+        return float(self.data.get("spline", {}).get("duration", math.nan))
+
+    # ---- construction ----------------------------------------------------------------------------------
+    @classmethod
+    def build(cls, *, task: Any, model: Any, spline: Any, control_points: np.ndarray, times: np.ndarray,
+              q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray, energy: Metabolic,
+              hand_path: np.ndarray, target_times: np.ndarray, target_points: np.ndarray,
+              target_tolerances: np.ndarray, target_is_waypoint: np.ndarray, achieved: np.ndarray,
+              violations: dict, violated: list[str], solver: dict, initial_guess: dict) -> Result:
+        tmax = np.where(tau >= 0, model.torque_pos, model.torque_neg)
+        ratio = np.abs(tau) / tmax
+        data = {
+            "schema": RESULT_SCHEMA,
+            "task_name": task.name,
+            "model": {"name": model.name, "rig_file": model.path.name, "sha256": model.sha256,
+                      "n_dof": model.n_dof, "body_mass_kg": model.body_mass},
+            "times": _list(times),
+            "joint_names": list(model.joint_names),
+            "q": _list(q), "qd": _list(qd), "qdd": _list(qdd), "tau": _list(tau),
+            "metabolic": {
+                "rate": _list(energy.rate), "power": _list(energy.power), "heat": _list(energy.heat),
+                "basal": _list(energy.basal),
+                "power_joint": _list(energy.power_joint), "heat_joint": _list(energy.heat_joint),
+                "total_J": energy.total_J, "power_J": energy.power_J, "heat_J": energy.heat_J,
+                "basal_J": energy.basal_J,
+                "power_joint_J": _list(energy.power_joint_J), "heat_joint_J": _list(energy.heat_joint_J),
+            },
+            "peak_torque_ratio": _list(ratio.max(axis=0)),
+            "peak_torque_time": _list(times[ratio.argmax(axis=0)]),
+            "hand": {
+                "times": _list(target_times), "target": _list(target_points), "achieved": _list(achieved),
+                "tolerance": _list(target_tolerances), "is_waypoint": [bool(b) for b in target_is_waypoint],
+                "error": _list(np.linalg.norm(achieved - target_points, axis=1)),
+                "path": _list(hand_path),
+            },
+            "constraints": {"violations": violations, "violated": violated},
+            "solver": solver,
+            "initial_guess": initial_guess,
+            "spline": {"degree": spline.degree, "duration": spline.duration, "n_control": spline.n_control,
+                       "knots": _list(spline.knots), "control_points": _list(control_points)},
+            "task": task.to_dict(),
+        }
+        return cls(data)
+
+    # ---- files -----------------------------------------------------------------------------------------
+    def to_json(self) -> str:
+        return json.dumps(self.data, indent=1, allow_nan=False)
+
+    def to_file(self, path: str | Path) -> None:
+        """Write the result as JSON, atomically."""
+        atomic_write_text(path, self.to_json() + "\n")
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Result:
+        p = Path(path)
+        try:
+            d = json.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ResultError(f"result file not found: {p}") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ResultError(f"{p}: not a readable result file: {e}") from None
+        return cls.from_dict(d)
+
+    @classmethod
+    def from_dict(cls, d: Any) -> Result:
+        if not isinstance(d, dict) or d.get("schema") != RESULT_SCHEMA:
+            raise ResultError(f"not a {RESULT_SCHEMA} document")
+        for key in ("times", "joint_names", "q", "qd", "qdd", "tau", "metabolic", "hand", "solver"):
+            if key not in d:
+                raise ResultError(f"result: missing key {key!r}")
+        return cls(d)
+
+    def to_csv(self) -> str:
+        """The per-sample table: time, q/qd/qdd/tau per joint, power, heat, basal, rate, hand x/y/z."""
+        names = self.joint_names
+        header = (["time_s"] + [f"q_{n}_rad" for n in names] + [f"qd_{n}_rad_s" for n in names]
+                  + [f"qdd_{n}_rad_s2" for n in names] + [f"tau_{n}_Nm" for n in names]
+                  + ["power_W", "heat_W", "basal_W", "rate_W", "hand_x_m", "hand_y_m", "hand_z_m"])
+        m = self.metabolic
+        table = np.column_stack([self.times, self.q, self.qd, self.qdd, self.tau, m["power"], m["heat"],
+                                 m["basal"], m["rate"], np.asarray(self.hand["path"])])
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(header)
+        for row in table:
+            w.writerow([f"{v:.10g}" for v in row])
+        return buf.getvalue()
+
+    def to_csv_file(self, path: str | Path) -> None:
+        atomic_write_text(path, self.to_csv())
+
+    def summary(self) -> str:
+        """A few lines for people: status, energy and its parts, worst torque ratios, hand errors."""
+        s, m = self.solver, self.metabolic
+        names = self.joint_names
+        ratio = np.asarray(self.data["peak_torque_ratio"])
+        worst = np.argsort(-ratio)[:5]
+        err = np.asarray(self.hand["error"])
+        lines = [
+            f"task {self.data['task_name']}: {'converged' if s['success'] else 'FAILED'} ({s['status']}), "
+            f"{s['iterations']} iterations, {s['wall_time_s']:.2f} s",
+            f"  metabolic energy {m['total_J']:.2f} J = mechanical {m['power_J']:.2f} + maintenance heat "
+            f"{m['heat_J']:.2f} + basal {m['basal_J']:.2f} J; peak rate {max(m['rate']):.1f} W",
+            "  peak torque / limit: " + ", ".join(f"{names[i]} {100 * ratio[i]:.0f}%" for i in worst),
+            f"  hand: largest target error {1000 * err.max():.3f} mm over {len(err)} targets",
+        ]
+        for v in self.data["constraints"]["violated"]:
+            lines.append(f"  violated: {v}")
+        return "\n".join(lines)

@@ -1,0 +1,309 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Task files (JSON, schema "santos-task/1"): what the hand must do, under which loads, with which options.
+
+Every field, its unit and its frame are documented in docs/formats.md. Positions are in m in the root frame (x
+forward, y up, z right of the waist), times in s, forces in N, moments in N m, masses in kg, angles in rad.
+Validation errors name the field and the problem.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["TaskError", "Waypoint", "Path3", "TaskLoad", "Options", "Task", "SCHEMA"]
+
+SCHEMA = "santos-task/1"
+OBJECTIVES = ("metabolic", "effort")
+HESSIANS = ("exact", "limited-memory")
+
+
+class TaskError(ValueError):
+    """An invalid task: the message names the field and the problem."""
+
+
+def _num(v: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise TaskError(f"{where} must be a number, got {json.dumps(v)}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise TaskError(f"{where} must be finite, got {v}")
+    if positive and v <= 0:
+        raise TaskError(f"{where} must be positive, got {v:g}")
+    if nonneg and v < 0:
+        raise TaskError(f"{where} must not be negative, got {v:g}")
+    return v
+
+
+def _int(v: Any, where: str, minimum: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise TaskError(f"{where} must be an integer, got {json.dumps(v)}")
+    if v < minimum:
+        raise TaskError(f"{where} must be at least {minimum}, got {v}")
+    return v
+
+
+def _vec3(v: Any, where: str) -> tuple[float, float, float]:
+    if not isinstance(v, list) or len(v) != 3:
+        raise TaskError(f"{where} must be a list of 3 numbers, got {json.dumps(v)}")
+    return tuple(_num(x, f"{where}[{i}]") for i, x in enumerate(v))  # type: ignore[return-value]
+
+
+def _obj(v: Any, where: str, allowed: set[str], required: set[str] = frozenset()) -> dict:
+    if not isinstance(v, dict):
+        raise TaskError(f"{where} must be an object, got {json.dumps(v)[:60]}")
+    unknown = sorted(set(v) - allowed)
+    if unknown:
+        raise TaskError(f"{where}: unknown field {unknown[0]!r} (allowed: {', '.join(sorted(allowed))})")
+    missing = sorted(required - set(v))
+    if missing:
+        raise TaskError(f"{where}: missing field {missing[0]!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """The grip point must be within `tolerance` (m) of `position` (m, root frame) at `time` (s)."""
+
+    time: float
+    position: tuple[float, float, float]
+    tolerance: float | None = None      # None: the task's options.tolerance
+
+
+@dataclass(frozen=True)
+class Path3:
+    """A continuous hand path: a polyline through `points` (m) reached at `times` (s), followed within
+    `tolerance` (m) at every output sample between the first and last time."""
+
+    times: tuple[float, ...]
+    points: tuple[tuple[float, float, float], ...]
+    tolerance: float | None = None
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """Target positions (len(t), 3) by linear interpolation, t within [times[0], times[-1]]."""
+        p = np.asarray(self.points)
+        return np.column_stack([np.interp(t, self.times, p[:, k]) for k in range(3)])
+
+
+@dataclass(frozen=True)
+class TaskLoad:
+    """A constant load: on `link` (1..n, or the name of the joint that moves it); point in that link's DH frame or
+    "grip"; force (N) and moment (N m) applied by the environment, in `frame` ("world" or "link"); mass (kg) held
+    at the point."""
+
+    link: int | str = 21
+    point: tuple[float, float, float] | str = "grip"
+    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    moment: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mass: float = 0.0
+    frame: str = "world"
+
+
+@dataclass(frozen=True)
+class Options:
+    """Solver options; see docs/formats.md."""
+
+    objective: str = "metabolic"
+    control_points: int = 8
+    tolerance: float = 0.001
+    rest_to_rest: bool = True
+    multistart: int = 1
+    max_iterations: int = 1000
+    hessian: str = "exact"
+    seed: int = 0
+    coarse_samples: int = 11
+
+
+_OPTION_FIELDS = set(Options.__dataclass_fields__)
+
+
+@dataclass(frozen=True)
+class Task:
+    """A motion to predict. Build with Task.from_dict / Task.from_file; `source` is the file it came from."""
+
+    name: str
+    duration: float
+    time_step: float
+    waypoints: tuple[Waypoint, ...]
+    path: Path3 | None = None
+    loads: tuple[TaskLoad, ...] = ()
+    initial_posture: tuple[float, ...] | dict[str, float] | None = None
+    options: Options = field(default_factory=Options)
+    model: str | None = None
+    description: str = ""
+    source: Path | None = None
+
+    # ---------------------------------------------------------------------------------------------------
+    @property
+    def times(self) -> np.ndarray:
+        """The output grid: 0, time_step, ..., duration (s)."""
+        return np.linspace(0.0, self.duration, int(round(self.duration / self.time_step)) + 1)
+
+    def rig_path(self) -> Path | None:
+        """The rig file to use: `model` relative to the task file's folder, or None for the default rig."""
+        if self.model is None:
+            return None
+        p = Path(self.model)
+        if not p.is_absolute() and self.source is not None:
+            p = self.source.parent / p
+        return p
+
+    # ---------------------------------------------------------------------------------------------------
+    @classmethod
+    def from_file(cls, path: str | Path) -> Task:
+        """Read and validate a task file. Raises TaskError naming the problem."""
+        p = Path(path)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise TaskError(f"task file not found: {p}") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise TaskError(f"cannot read task file {p}: {e}") from None
+        try:
+            d = json.loads(text, parse_constant=lambda c: float(c))
+        except json.JSONDecodeError as e:
+            raise TaskError(f"{p}: not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}") from None
+        try:
+            return cls.from_dict(d, source=p)
+        except TaskError as e:
+            raise TaskError(f"{p.name}: {e}") from None
+
+    @classmethod
+    def from_dict(cls, d: Any, source: Path | None = None) -> Task:
+        """Validate a task document (the parsed JSON) and build a Task."""
+        top = {"schema", "name", "description", "model", "duration", "time_step", "waypoints", "path", "loads",
+               "initial_posture", "options"}
+        d = _obj(d, "task", top, {"schema", "duration", "waypoints"})
+        if d["schema"] != SCHEMA:
+            raise TaskError(f"field 'schema' must be {SCHEMA!r}, got {json.dumps(d['schema'])}")
+        name = d.get("name", source.stem if source else "task")
+        if not isinstance(name, str) or not name.strip():
+            raise TaskError("field 'name' must be a non-empty string")
+        description = d.get("description", "")
+        if not isinstance(description, str):
+            raise TaskError("field 'description' must be a string")
+        model = d.get("model")
+        if model is not None and (not isinstance(model, str) or not model):
+            raise TaskError("field 'model' must be a rig file path or null")
+        duration = _num(d["duration"], "field 'duration'", positive=True)
+        dt = _num(d.get("time_step", 0.04), "field 'time_step'", positive=True)
+        steps = duration / dt
+        if abs(steps - round(steps)) > 1e-6 or round(steps) < 2:
+            raise TaskError(f"field 'duration' ({duration:g} s) must be a whole number (at least 2) of "
+                            f"'time_step' ({dt:g} s)")
+        if round(steps) > 2000:
+            raise TaskError(f"field 'time_step' gives {round(steps) + 1} samples; at most 2001 are supported")
+
+        wps_raw = d["waypoints"]
+        if not isinstance(wps_raw, list) or not wps_raw:
+            raise TaskError("field 'waypoints' must be a non-empty list of {time, position}")
+        wps = []
+        for i, w in enumerate(wps_raw):
+            where = f"waypoints[{i}]"
+            w = _obj(w, where, {"time", "position", "tolerance"}, {"time", "position"})
+            t = _num(w["time"], f"{where}.time", nonneg=True)
+            if t > duration + 1e-9:
+                raise TaskError(f"{where}.time ({t:g} s) is after the end of the task ({duration:g} s)")
+            tol = _num(w["tolerance"], f"{where}.tolerance", positive=True) if "tolerance" in w else None
+            wps.append(Waypoint(min(t, duration), _vec3(w["position"], f"{where}.position"), tol))
+        for i in range(1, len(wps)):
+            if wps[i].time <= wps[i - 1].time:
+                raise TaskError(f"waypoints[{i}].time must be later than waypoints[{i - 1}].time")
+
+        path = None
+        if d.get("path") is not None:
+            pr = _obj(d["path"], "path", {"times", "points", "tolerance"}, {"times", "points"})
+            if not isinstance(pr["times"], list) or not isinstance(pr["points"], list) or len(pr["times"]) < 2:
+                raise TaskError("path: 'times' and 'points' must be lists of at least 2 entries")
+            if len(pr["times"]) != len(pr["points"]):
+                raise TaskError(f"path: {len(pr['times'])} times but {len(pr['points'])} points")
+            times = tuple(_num(t, f"path.times[{i}]", nonneg=True) for i, t in enumerate(pr["times"]))
+            if any(b <= a for a, b in zip(times, times[1:])):
+                raise TaskError("path.times must increase")
+            if times[-1] > duration + 1e-9:
+                raise TaskError(f"path.times ends at {times[-1]:g} s, after the end of the task ({duration:g} s)")
+            points = tuple(_vec3(p, f"path.points[{i}]") for i, p in enumerate(pr["points"]))
+            tol = _num(pr["tolerance"], "path.tolerance", positive=True) if "tolerance" in pr else None
+            path = Path3(times, points, tol)
+
+        loads_raw = d.get("loads", [])
+        if not isinstance(loads_raw, list):
+            raise TaskError("field 'loads' must be a list")
+        loads = []
+        for i, l in enumerate(loads_raw):
+            where = f"loads[{i}]"
+            l = _obj(l, where, {"link", "point", "force", "moment", "mass", "frame"})
+            link = l.get("link", 21)
+            if isinstance(link, bool) or not isinstance(link, (int, str)) or (isinstance(link, int) and link < 1):
+                raise TaskError(f"{where}.link must be a link number from 1 or a joint name, got {json.dumps(link)}")
+            point = l.get("point", "grip")
+            if point != "grip":
+                point = _vec3(point, f"{where}.point")
+            frame = l.get("frame", "world")
+            if frame not in ("world", "link"):
+                raise TaskError(f"{where}.frame must be \"world\" or \"link\", got {json.dumps(frame)}")
+            loads.append(TaskLoad(
+                link=link, point=point,
+                force=_vec3(l.get("force", [0, 0, 0]), f"{where}.force"),
+                moment=_vec3(l.get("moment", [0, 0, 0]), f"{where}.moment"),
+                mass=_num(l.get("mass", 0.0), f"{where}.mass", nonneg=True), frame=frame))
+
+        posture = d.get("initial_posture")
+        if posture is not None:
+            if isinstance(posture, list):
+                posture = tuple(_num(v, f"initial_posture[{i}]") for i, v in enumerate(posture))
+            elif isinstance(posture, dict):
+                posture = {str(k): _num(v, f"initial_posture.{k}") for k, v in posture.items()}
+            else:
+                raise TaskError("field 'initial_posture' must be a list of joint angles (rad) or an object "
+                                "joint name -> angle (rad)")
+
+        o = _obj(d.get("options", {}), "options", _OPTION_FIELDS)
+        objective = o.get("objective", "metabolic")
+        if objective not in OBJECTIVES:
+            raise TaskError(f"options.objective must be one of {', '.join(OBJECTIVES)}, got {json.dumps(objective)}")
+        hessian = o.get("hessian", "exact")
+        if hessian not in HESSIANS:
+            raise TaskError(f"options.hessian must be one of {', '.join(HESSIANS)}, got {json.dumps(hessian)}")
+        rest = o.get("rest_to_rest", True)
+        if not isinstance(rest, bool):
+            raise TaskError("options.rest_to_rest must be true or false")
+        options = Options(
+            objective=objective,
+            control_points=_int(o.get("control_points", 8), "options.control_points", 4),
+            tolerance=_num(o.get("tolerance", 0.001), "options.tolerance", positive=True),
+            rest_to_rest=rest,
+            multistart=_int(o.get("multistart", 1), "options.multistart", 1),
+            max_iterations=_int(o.get("max_iterations", 1000), "options.max_iterations", 1),
+            hessian=hessian,
+            seed=_int(o.get("seed", 0), "options.seed", 0),
+            coarse_samples=_int(o.get("coarse_samples", 11), "options.coarse_samples", 0),
+        )
+        return cls(name=name, duration=duration, time_step=dt, waypoints=tuple(wps), path=path, loads=tuple(loads),
+                   initial_posture=posture, options=options, model=model, description=description, source=source)
+
+    def to_dict(self) -> dict:
+        """The task as a JSON-ready document (the form from_dict reads)."""
+        d: dict[str, Any] = {"schema": SCHEMA, "name": self.name}
+        if self.description:
+            d["description"] = self.description
+        d["model"] = self.model
+        d["duration"] = self.duration
+        d["time_step"] = self.time_step
+        d["waypoints"] = [{"time": w.time, "position": list(w.position),
+                           **({"tolerance": w.tolerance} if w.tolerance is not None else {})} for w in self.waypoints]
+        if self.path is not None:
+            d["path"] = {"times": list(self.path.times), "points": [list(p) for p in self.path.points],
+                         **({"tolerance": self.path.tolerance} if self.path.tolerance is not None else {})}
+        d["loads"] = [{"link": l.link, "point": l.point if isinstance(l.point, str) else list(l.point),
+                       "force": list(l.force), "moment": list(l.moment), "mass": l.mass, "frame": l.frame}
+                      for l in self.loads]
+        if self.initial_posture is not None:
+            p = self.initial_posture
+            d["initial_posture"] = dict(p) if isinstance(p, dict) else list(p)
+        d["options"] = dict(self.options.__dict__)
+        return d
