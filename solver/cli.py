@@ -1,20 +1,37 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Command line: `python -m solver summary` (the model and the torques of a sample posture), `python -m solver dh`.
+"""Command line of the solver: `python -m solver COMMAND ...` (see `--help`).
 
-Exit codes: 0 success, 2 invalid input (bad rig file, bad arguments).
+    predict TASK.json -o RESULT.json [--csv RESULT.csv]   predict a motion; progress as JSON lines on stdout
+    validate TASK.json                                     check a task (fields, model, reach) without solving
+    show RESULT.json                                       summarise a result file
+    summary                                                the model and the torques of a sample posture
+    dh                                                     the derived Denavit-Hartenberg table (Markdown)
+
+Exit codes: 0 success; 1 the solve failed (did not converge, or a constraint is violated); 2 invalid input (bad
+task or rig file, unreachable target, missing file); 130 / 143 stopped by Ctrl-C / SIGTERM. Output files are
+written atomically, and only on success.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import signal
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from .dynamics import Load, inverse_dynamics
 from .kinematics import end_effector_position
 from .model import Model, RigError, load_model
+from .predict import PredictionCancelled, UnreachableError, check_reach, predict, prepare
+from .result import Result, ResultError
+from .task import Task, TaskError
+
+EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 # Sample posture for the summary: upper arm 20 deg forward, elbow at 90 deg, a 1 kg mass in the grip, at rest.
 SAMPLE_POSTURE_DEG = {"shoulder_flexion": 20.0, "elbow_flexion": 90.0}
@@ -45,7 +62,7 @@ def summary(model: Model) -> str:
         f"  {model.n_dof} DOF, moving mass {model.moving_mass:.2f} kg of {model.body_mass:g} kg body mass, "
         f"gravity {model.gravity.tolist()} m/s^2",
         "",
-        f"sample posture: " + ", ".join(f"{k} {v:g} deg" for k, v in SAMPLE_POSTURE_DEG.items())
+        "sample posture: " + ", ".join(f"{k} {v:g} deg" for k, v in SAMPLE_POSTURE_DEG.items())
         + f", others 0; {SAMPLE_MASS_KG:g} kg held in the grip at rest",
         f"  grip at ({grip[0]:.3f}, {grip[1]:.3f}, {grip[2]:.3f}) m (x forward, y up, z right of the waist)",
         "",
@@ -58,20 +75,139 @@ def summary(model: Model) -> str:
     return "\n".join(out)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m solver", description=__doc__.splitlines()[0])
-    parser.add_argument("--rig", help="rig file (default: rigs/santos21.toml)")
-    sub = parser.add_subparsers(dest="command")
-    sub.add_parser("summary", help="print the model and the joint torques of a sample posture (default)")
-    sub.add_parser("dh", help="print the derived Denavit-Hartenberg table (Markdown)")
-    args = parser.parse_args(argv)
+def _emit(obj: dict) -> None:
+    print(json.dumps(obj), flush=True)
+
+
+def _error(kind: str, message: str, code: int, quiet: bool = False) -> int:
+    if not quiet:
+        _emit({"event": "error", "kind": kind, "message": message})
+    print(f"error: {message}", file=sys.stderr, flush=True)
+    return code
+
+
+def _load(task_path: str) -> tuple[Task, Model]:
+    task = Task.from_file(task_path)
+    return task, load_model(task.rig_path())
+
+
+def cmd_predict(args: argparse.Namespace) -> int:
+    quiet = args.quiet
+    for out in filter(None, (args.output, args.csv)):
+        parent = Path(out).resolve().parent
+        if not parent.is_dir():
+            return _error("invalid_input", f"output folder does not exist: {parent}", EXIT_INVALID, quiet)
+    try:
+        task, model = _load(args.task)
+    except (TaskError, RigError) as e:
+        return _error("invalid_task", str(e), EXIT_INVALID, quiet)
+    warm = None
+    if args.warm_start:
+        try:
+            warm = Result.from_file(args.warm_start)
+        except ResultError as e:
+            return _error("invalid_input", str(e), EXIT_INVALID, quiet)
+
+    stop = {"signal": None}
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop["signal"] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in EXIT_SIGNAL}
+
+    def progress(event: dict) -> bool:
+        if not quiet:
+            _emit(event)
+        return stop["signal"] is None
+
+    try:
+        result = predict(task, model, progress=progress, warm_start=warm)
+    except PredictionCancelled:
+        signum = stop["signal"] or signal.SIGINT
+        return _error("cancelled", f"stopped by {signal.Signals(signum).name}; no result written",
+                      EXIT_SIGNAL[signum], quiet)
+    except UnreachableError as e:
+        return _error("unreachable", str(e), EXIT_INVALID, quiet)
+    except TaskError as e:
+        return _error("invalid_task", str(e), EXIT_INVALID, quiet)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if stop["signal"] is not None:
+        return _error("cancelled", f"stopped by {signal.Signals(stop['signal']).name}; no result written",
+                      EXIT_SIGNAL[stop["signal"]], quiet)
+    print(result.summary(), file=sys.stderr, flush=True)
+    if not result.success:
+        violated = result.data["constraints"]["violated"]
+        detail = "; ".join(violated) if violated else f"IPOPT ended with {result.solver['status']}"
+        return _error("failed", f"the solve failed: {detail}; no result written", EXIT_FAILED, quiet)
+    if args.output:
+        result.to_file(args.output)
+    if args.csv:
+        result.to_csv_file(args.csv)
+    if not quiet:
+        _emit({"event": "done", "success": True, "total_J": result.total_J, "output": args.output,
+               "csv": args.csv, "iterations": result.solver["iterations"],
+               "wall_time_s": result.solver["wall_time_s"]})
+    return EXIT_OK
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    try:
+        task, model = _load(args.task)
+        targets = prepare(task, model)
+        check_reach(model, targets)
+    except (TaskError, RigError) as e:
+        return _error("invalid_task", str(e), EXIT_INVALID, True)
+    except UnreachableError as e:
+        return _error("unreachable", str(e), EXIT_INVALID, True)
+    print(f"{args.task}: valid task {task.name!r}: {len(task.waypoints)} waypoints"
+          f"{', a path' if task.path else ''}, {len(task.loads)} loads, {len(task.times)} samples over "
+          f"{task.duration:g} s, every target reachable by model {model.name}")
+    return EXIT_OK
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    try:
+        result = Result.from_file(args.result)
+    except ResultError as e:
+        return _error("invalid_input", str(e), EXIT_INVALID, True)
+    print(result.summary())
+    return EXIT_OK
+
+
+def cmd_model(args: argparse.Namespace) -> int:
     try:
         model = load_model(args.rig)
     except RigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if args.command == "dh":
-        print(dh_table_markdown(model))
-    else:
-        print(summary(model))
-    return 0
+        return _error("invalid_rig", str(e), EXIT_INVALID, True)
+    print(dh_table_markdown(model) if args.command == "dh" else summary(model))
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m solver", description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="\n".join(__doc__.splitlines()[2:]))
+    parser.add_argument("--rig", help="rig file for summary and dh (default: rigs/santos21.toml)")
+    sub = parser.add_subparsers(dest="command")
+    p = sub.add_parser("predict", help="predict a motion")
+    p.add_argument("task", help="task file (santos-task/1 JSON)")
+    p.add_argument("-o", "--output", help="result file to write (santos-result/1 JSON)")
+    p.add_argument("--csv", help="also write the per-sample table as CSV")
+    p.add_argument("--warm-start", help="a previous result file to start from")
+    p.add_argument("-q", "--quiet", action="store_true", help="no JSON lines on stdout (summary still on stderr)")
+    v = sub.add_parser("validate", help="check a task file without solving")
+    v.add_argument("task")
+    s = sub.add_parser("show", help="summarise a result file")
+    s.add_argument("result")
+    sub.add_parser("summary", help="print the model and the joint torques of a sample posture")
+    sub.add_parser("dh", help="print the derived Denavit-Hartenberg table (Markdown)")
+    args = parser.parse_args(argv)
+    if args.command == "predict":
+        return cmd_predict(args)
+    if args.command == "validate":
+        return cmd_validate(args)
+    if args.command == "show":
+        return cmd_show(args)
+    return cmd_model(args)

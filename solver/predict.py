@@ -17,6 +17,7 @@ per model and problem structure, so a second task of the same shape starts solvi
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,7 +36,8 @@ from .model import Model, load_model
 from .result import Result
 from .task import Task, TaskError
 
-__all__ = ["predict", "PredictionError", "UnreachableError", "PredictionCancelled", "Progress"]
+__all__ = ["predict", "prepare", "check_reach", "PredictionError", "UnreachableError", "PredictionCancelled",
+           "Progress"]
 
 Progress = Callable[[dict], Any]
 
@@ -45,6 +47,7 @@ TORQUE_SLACK = 1e-4     # N m
 REST_SLACK = 1e-6       # rad/s
 HAND_SLACK = 1e-6       # m beyond the tolerance
 CP_MARGIN = 0.5         # rad: control points may lie this far outside the joint limits (samples may not)
+THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)))
 
 
 class PredictionError(RuntimeError):
@@ -71,6 +74,8 @@ class _Spec:
     objective: str
     rest: bool
     hessian: str
+    max_iterations: int
+    warm: bool = False       # started from a previous optimum: a small barrier keeps IPOPT close to it
 
 
 def _dm(a: sps.spmatrix | np.ndarray) -> ca.DM:
@@ -166,6 +171,7 @@ class _Problem:
         Wm, Ah, Aq, Ar = _dm(self.W), _dm(self.Ah), _dm(self.Aq), _dm(self.Ar)
 
         # ---- the NLP in MX ------------------------------------------------------------------------------
+        par = ("thread", THREADS) if THREADS > 1 else ()       # per-sample kernels run on all cores
         X = ca.MX.sym("x", self.nx)
         self.np_ = LOAD_PARAMS * nl + 4 * nt
         Pp = ca.MX.sym("p", self.np_)
@@ -174,8 +180,8 @@ class _Problem:
         Wk = ca.reshape(Wm @ X, nw, N)
         Qh = ca.reshape(Ah @ X, n, nt)
         D = hand_jac.map(nt)(Qh, Tg)[0] if nt else ca.MX(1, 0)
-        g = ca.vertcat(ca.vec(node_val.map(N)(Wk, Lm)), D.T, Aq @ X, Ar @ X)
-        C, Jw = node_jac.map(N)(Wk, Lm)
+        g = ca.vertcat(ca.vec(node_val.map(N, *par)(Wk, Lm)), D.T, Aq @ X, Ar @ X)
+        C, Jw = node_jac.map(N, *par)(Wk, Lm)
         Dj, Gh = hand_jac.map(nt)(Qh, Tg) if nt else (ca.MX(1, 0), ca.MX(1, 0))
         g_with_jac = ca.vertcat(ca.vec(C), Dj.T, Aq @ X, Ar @ X)
         J = ca.vertcat(_blockdiag(Jw, nw) @ Wm, _blockdiag(Gh, n) @ Ah if nt else ca.MX(0, self.nx), Aq, Ar)
@@ -185,31 +191,36 @@ class _Problem:
             f = ca.dot(ca.DM(cost), X)
             grad = ca.DM(cost)
         else:
-            E, gE = node_obj.map(N)(Wk, Lm)
+            E, gE = node_obj.map(N, *par)(Wk, Lm)
             f = ca.dot(ca.DM(self.weights), E.T)
             grad = Wm.T @ ca.vec(gE @ ca.diag(ca.DM(self.weights)))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
         Mu = ca.reshape(lam_g[:m * N], m, N)
-        Hw = node_hess.map(N)(Wk, Lm, Mu, lam_f * ca.DM(self.weights).T)
+        Hw = node_hess.map(N, *par)(Wk, Lm, Mu, lam_f * ca.DM(self.weights).T)
         H = Wm.T @ _blockdiag(Hw, nw) @ Wm
         if nt:
             Hh = hand_hess.map(nt)(Qh, Tg, lam_g[m * N:m * N + nt].T)
             H = H + Ah.T @ _blockdiag(Hh, n) @ Ah
 
         self.g_fun = ca.Function("g", [X, Pp], [g])
+        self.f_fun = ca.Function("f", [X, Pp], [f])
+        self.jac_g_fun = ca.Function("jac_g", [X, Pp], [g_with_jac, J])
+        self.hess_fun = ca.Function("hess_lag", [X, Pp, lam_f, lam_g], [ca.triu(H)])
         opts: dict[str, Any] = {
             "grad_f": ca.Function("grad_f", [X, Pp], [f, grad]),
-            "jac_g": ca.Function("jac_g", [X, Pp], [g_with_jac, J]),
+            "jac_g": self.jac_g_fun,
             "print_time": False,
             "iteration_callback": _IterationCallback(self),
             "ipopt": {
                 "print_level": 0, "sb": "yes", "tol": 1e-6, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-4,
                 "acceptable_constr_viol_tol": 1e-5, "mu_strategy": "monotone", "mu_init": 0.01,
-                "hessian_approximation": spec.hessian,
+                "hessian_approximation": spec.hessian, "max_iter": spec.max_iterations,
             },
         }
+        if spec.warm:
+            opts["ipopt"].update(mu_init=1e-6, bound_push=1e-9, bound_frac=1e-9)
         if spec.hessian == "exact":
-            opts["hess_lag"] = ca.Function("hess_lag", [X, Pp, lam_f, lam_g], [ca.triu(H)])
+            opts["hess_lag"] = self.hess_fun
         self._callback = opts["iteration_callback"]
         self.solver = ca.nlpsol("santos", "ipopt", {"x": X, "p": Pp, "f": f, "g": g}, opts)
         self.handler: Callable[[int, float, np.ndarray, np.ndarray], bool] | None = None
@@ -387,6 +398,24 @@ def _targets(task: Task) -> _Targets:
                     [labels[i] for i in order], np.asarray(wp)[order])
 
 
+def _prepare(task: Task, model: Model) -> tuple[tuple[Load, ...], np.ndarray | None, _Targets]:
+    loads = _solver_loads(model, task)
+    q_init = _initial_posture(model, task)
+    targets = _targets(task)
+    if q_init is not None:
+        grip0 = end_effector_position(model, q_init)
+        for t, p, tol, label in zip(targets.times, targets.points, targets.tolerances, targets.labels):
+            if t < 1e-9 and np.linalg.norm(grip0 - p) > tol:
+                raise TaskError(f"initial_posture puts the grip {np.linalg.norm(grip0 - p):.3f} m from {label}")
+    return loads, q_init, targets
+
+
+def prepare(task: Task, model: Model) -> _Targets:
+    """Check a task against a model (loads, initial posture, targets) and return its hand targets.
+    Raises TaskError naming the problem; check_reach(model, targets) then checks that each is reachable."""
+    return _prepare(task, model)[2]
+
+
 def check_reach(model: Model, targets: _Targets) -> list[np.ndarray]:
     """Postures reaching each target; raises UnreachableError with the distance for the first one out of reach."""
     postures = []
@@ -480,35 +509,29 @@ def predict(task: Task, model: Model | None = None, progress: Progress | None = 
     if model is None:
         model = load_model(task.rig_path())
     opts = task.options
-    loads = _solver_loads(model, task)
-    q_init = _initial_posture(model, task)
-    targets = _targets(task)
-    if q_init is not None:
-        grip0 = end_effector_position(model, q_init)
-        for t, p, tol, label in zip(targets.times, targets.points, targets.tolerances, targets.labels):
-            if t < 1e-9 and np.linalg.norm(grip0 - p) > tol:
-                raise TaskError(f"initial_posture puts the grip {np.linalg.norm(grip0 - p):.3f} m from {label}")
+    loads, q_init, targets = _prepare(task, model)
     reach = check_reach(model, targets)
     spline = BSpline(task.duration, opts.control_points)
     times = task.times
     structure = tuple((l.link, l.frame) for l in loads)
     target_times = tuple(float(t) for t in targets.times)
 
-    def spec_for(n_samples: int) -> _Spec:
+    def spec_for(n_samples: int, warm: bool = False) -> _Spec:
         return _Spec(opts.control_points, task.duration, n_samples, target_times, structure, opts.objective,
-                     opts.rest_to_rest, opts.hessian)
+                     opts.rest_to_rest, opts.hessian, opts.max_iterations, warm)
 
     t_build = time.perf_counter()
-    prob = _problem(model, spec_for(len(times)))
     coarse_n = opts.coarse_samples if 3 <= opts.coarse_samples < len(times) else 0
-    coarse = _problem(model, spec_for(coarse_n)) if coarse_n else None
+    warm_prob = _problem(model, spec_for(len(times), warm=True)) if warm_start is not None else None
+    cold_needed = warm_start is None or opts.multistart > 1
+    prob = _problem(model, spec_for(len(times))) if cold_needed else None
+    coarse = _problem(model, spec_for(coarse_n)) if coarse_n and cold_needed else None
     build_s = time.perf_counter() - t_build
     load_p = load_parameters(loads)
     params = np.r_[load_p.T.ravel(), np.column_stack([targets.points, 1.0 / targets.tolerances ** 2]).ravel()]
 
     if warm_start is not None:
         P0 = _warm_control_points(warm_start, spline, times, model, opts.rest_to_rest)
-        coarse = None                    # a warm start is already close: polish on the full grid only
     else:
         P0 = _initial_guess(model, task, targets, reach, spline, q_init, loads)
     guess = _evaluate(model, task, loads, targets, spline, P0, opts)
@@ -529,7 +552,9 @@ def predict(task: Task, model: Model | None = None, progress: Progress | None = 
     iterations = 0
     for k, Pk in enumerate(starts):
         phase_iterations = {}
-        for phase, pr in (("coarse", coarse), ("full", prob)):
+        # a warm start is already close to an optimum: polish it on the full grid only
+        phases = (("full", warm_prob),) if k == 0 and warm_prob is not None else (("coarse", coarse), ("full", prob))
+        for phase, pr in phases:
             if pr is None:
                 continue
 

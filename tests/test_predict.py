@@ -1,0 +1,230 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Motion prediction: real CasADi/IPOPT solves of the paper's four tasks and of smaller tasks; the checks are
+independent recomputations from the result's own arrays."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from solver import Load, end_effector_position, inverse_dynamics, load_model
+from solver.bspline import BSpline
+from solver.energy import basal_rate, heat_coefficients, trapezoid_weights
+from solver.predict import PredictionCancelled, UnreachableError, _problem, _Spec, predict
+from solver.result import Result
+from solver.task import Task
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "solver" / "examples"
+NAMES = ["biceps_curl_1kg", "biceps_curl_25kg", "lever_pull_10N", "lever_pull_500N"]
+
+
+@pytest.fixture(scope="module")
+def results(model) -> dict[str, tuple[Task, Result]]:
+    out = {}
+    for name in NAMES:
+        task = Task.from_file(EXAMPLES / f"{name}.json")
+        out[name] = (task, predict(task, model))
+    return out
+
+
+def small_task(**changes) -> dict:
+    """A short reach (1 s, 21 samples) used where a test needs its own solve."""
+    d = {"schema": "santos-task/1", "name": "reach", "duration": 1.0, "time_step": 0.05,
+         "waypoints": [{"time": 0.0, "position": [0.30, 0.0, 0.30]}, {"time": 1.0, "position": [0.35, 0.25, 0.25]}],
+         "loads": [{"link": 21, "point": "grip", "mass": 2.0}], "options": {"control_points": 6}}
+    for k, v in changes.items():
+        if k == "options":
+            d["options"] = {**d["options"], **v}
+        else:
+            d[k] = v
+    return d
+
+
+def task_loads(model, task: Task) -> list[Load]:
+    out = []
+    for l in task.loads:
+        point = tuple(model.end_effector) if l.point == "grip" else l.point
+        link = l.link if isinstance(l.link, int) else model.joint_index(l.link)
+        out.append(Load(link, point, l.force, l.moment, l.mass, l.frame))
+    return out
+
+
+def assert_constraints_hold(model, task: Task, r: Result) -> None:
+    """Every constraint, recomputed from the result's arrays with the model's own functions."""
+    q, qd, qdd, tau = r.q, r.qd, r.qdd, r.tau
+    assert np.allclose(r.times, task.times)
+    assert np.all(q >= model.lower - 1e-6) and np.all(q <= model.upper + 1e-6)
+    assert np.allclose(tau, inverse_dynamics(model, q, qd, qdd, task_loads(model, task)), atol=1e-8)
+    assert np.all(tau <= model.torque_pos + 1e-4) and np.all(-tau <= model.torque_neg + 1e-4)
+    if task.options.rest_to_rest:
+        assert np.abs(qd[0]).max() < 1e-6 and np.abs(qd[-1]).max() < 1e-6
+    # hand at every waypoint: q at the waypoint time from the stored spline, then FK
+    spline = BSpline(task.duration, task.options.control_points)
+    P = r.control_points
+    assert np.allclose(spline.basis(r.times) @ P, q, atol=1e-12)
+    for w in task.waypoints:
+        grip = end_effector_position(model, (spline.basis([w.time]) @ P)[0])
+        assert np.linalg.norm(grip - w.position) <= (w.tolerance or task.options.tolerance) + 1e-6
+    assert np.allclose(r.hand["path"], end_effector_position(model, q), atol=1e-12)
+    assert r.data["constraints"]["violated"] == []
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_examples_converge_and_every_constraint_holds(model, results, name):
+    task, r = results[name]
+    assert r.success and r.solver["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert r.solver["iterations"] > 0 and r.solver["wall_time_s"] > 0
+    assert_constraints_hold(model, task, r)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_reported_energy_is_the_integral_of_the_reported_rates(model, results, name):
+    _, r = results[name]
+    m = r.metabolic
+    t = r.times
+    rate, power, heat, basal = (np.asarray(m[k]) for k in ("rate", "power", "heat", "basal"))
+    assert np.allclose(rate, power + heat + basal)
+    assert m["total_J"] == pytest.approx(np.trapz(rate, t), rel=1e-12)
+    assert m["power_J"] + m["heat_J"] + m["basal_J"] == pytest.approx(m["total_J"], rel=1e-12)
+    # the rates themselves from the torques and speeds (paper eq. 30-35)
+    hp, hn = heat_coefficients(model)
+    assert np.allclose(power, np.abs(r.tau * r.qd).sum(axis=1))
+    assert np.allclose(heat, (hp * np.clip(r.tau, 0, None) + hn * np.clip(-r.tau, 0, None)).sum(axis=1))
+    assert np.allclose(basal, 0.685 * 75.0 + 29.8) and basal_rate(model) == pytest.approx(81.175)
+    assert m["basal_J"] == pytest.approx(2.0 * 81.175)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_prediction_beats_a_feasible_initial_guess(results, name):
+    _, r = results[name]
+    guess = r.data["initial_guess"]
+    if guess["feasible"]:
+        assert r.total_J < guess["total_J"]
+
+
+def test_calibrated_1kg_curl_matches_the_paper(results):
+    assert results["biceps_curl_1kg"][1].total_J == pytest.approx(224.80, abs=0.5)
+
+
+def test_paper_findings(results):
+    """Kim et al. 2006 §7: the trunk leans against heavy loads and stays upright for light ones."""
+    def spine_sum(r, suffix):
+        idx = [i for i, n in enumerate(r.joint_names) if n.startswith("spine") and n.endswith(suffix)]
+        return np.degrees(r.q[:, idx].sum(axis=1))
+
+    curl1, curl25 = results["biceps_curl_1kg"][1], results["biceps_curl_25kg"][1]
+    lever10, lever500 = results["lever_pull_10N"][1], results["lever_pull_500N"][1]
+    # 25 kg: the trunk bends laterally to the left (negative), counter-balancing the load; 1 kg: upright
+    assert spine_sum(curl25, "lateral_bending").mean() < -4.0
+    assert abs(spine_sum(curl1, "lateral_bending").mean()) < 4.0
+    # 500 N: the trunk leans back (extension, negative flexion); 10 N: almost vertical
+    assert spine_sum(lever500, "_flexion").mean() < -10.0
+    assert abs(spine_sum(lever10, "_flexion").mean()) < 4.0
+    # 500 N: large axial-rotation torques in the spine; 10 N: small
+    axial = [i for i, n in enumerate(lever500.joint_names) if n.endswith("axial_rotation")]
+    assert np.abs(lever500.tau[:, axial]).max() > 60.0 > 10 * np.abs(lever10.tau[:, axial]).max()
+    # the heavy variants cost far more energy
+    assert curl25.total_J > 2.5 * curl1.total_J and lever500.total_J > 3.0 * lever10.total_J
+
+
+def test_warm_resolve_returns_the_same_motion(model, results):
+    task, r = results["biceps_curl_1kg"]
+    again = predict(task, model, warm_start=r)
+    assert again.success
+    assert again.total_J == pytest.approx(r.total_J, rel=1e-6)
+    assert np.abs(again.q - r.q).max() < 1e-3                      # rad: 0.06 deg
+    assert again.solver["iterations"] < r.solver["iterations"]
+
+
+def test_result_file_round_trip_and_csv(results, tmp_path):
+    _, r = results["lever_pull_10N"]
+    path = tmp_path / "r.json"
+    r.to_file(path)
+    back = Result.from_file(path)
+    assert back.data == json.loads(path.read_text())
+    for key in ("times", "joint_names", "q", "qd", "qdd", "tau"):
+        assert np.array_equal(np.asarray(getattr(back, key)), np.asarray(getattr(r, key)))
+    for key in ("rate", "power", "heat", "basal", "total_J"):
+        assert key in back.metabolic
+    for key in ("times", "target", "achieved", "path"):
+        assert key in back.hand
+    for key in ("status", "success", "iterations", "wall_time_s"):
+        assert key in back.solver
+    assert back.data["model"]["sha256"] and back.data["task"]["name"] == "lever_pull_10N"
+    assert len(back.data["peak_torque_ratio"]) == 21
+    rows = r.to_csv().splitlines()
+    assert len(rows) == 1 + len(r.times) and rows[0].startswith("time_s,q_spine1_lateral_bending_rad")
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]          # no temporary file left behind
+
+
+def test_custom_derivatives_match_casadi_autodiff(model, rng):
+    """The assembled per-sample Jacobian and Hessian equal CasADi's derivatives of the same NLP."""
+    for objective in ("metabolic", "effort"):
+        spec = _Spec(5, 1.0, 6, (0.0, 1.0), ((21, "world"), (18, "link")), objective, True, "exact", 10)
+        prob = _problem(model, spec)
+        X, P = ca.MX.sym("x", prob.nx), ca.MX.sym("p", prob.np_)
+        g, f = prob.g_fun(X, P), prob.f_fun(X, P)
+        lam_f, lam_g = ca.MX.sym("lf"), ca.MX.sym("lg", g.shape[0])
+        auto_J = ca.Function("J", [X, P], [ca.jacobian(g, X)])
+        auto_H = ca.Function("H", [X, P, lam_f, lam_g], [ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), X)[0])])
+        x = rng.uniform(0.0, 0.5, prob.nx)
+        p = np.r_[0.075, 0, 0, 1, -2, 3, 0.1, 0, 0, 1.5, 0.01, 0.02, 0, 5, 0, -3, 0, 0.2, 0, 0.0,
+                  0.4, -0.1, 0.3, 1e4, 0.2, 0.3, 0.3, 1e4]
+        lg = rng.normal(size=g.shape[0])
+        assert np.allclose(np.array(prob.jac_g_fun(x, p)[1]), np.array(auto_J(x, p)), atol=1e-9)
+        assert np.allclose(np.array(prob.hess_fun(x, p, 0.7, lg)), np.array(auto_H(x, p, 0.7, lg)), atol=1e-8)
+
+
+def test_path_and_via_point(model):
+    path = {"times": [0.0, 1.0], "points": [[0.30, 0.0, 0.30], [0.35, 0.25, 0.25]], "tolerance": 0.01}
+    task = Task.from_dict(small_task(path=path, waypoints=[
+        {"time": 0.0, "position": [0.30, 0.0, 0.30]}, {"time": 0.5, "position": [0.325, 0.125, 0.275]},
+        {"time": 1.0, "position": [0.35, 0.25, 0.25]}]))
+    r = predict(task, model)
+    assert r.success
+    assert_constraints_hold(model, task, r)
+    hand = np.asarray(r.hand["path"])
+    line = task.path.at(r.times)
+    assert np.linalg.norm(hand - line, axis=1).max() <= 0.01 + 1e-6
+
+
+def test_effort_objective_fixed_start_and_multistart(model):
+    fixed = predict(Task.from_dict(small_task()), model)
+    q0 = fixed.q[0]
+    task = Task.from_dict(small_task(initial_posture=q0.tolist(),
+                                     options={"objective": "effort", "multistart": 2, "seed": 3}))
+    r = predict(task, model)
+    assert r.success and r.solver["starts"] == 2 and r.solver["objective"] == "effort"
+    assert np.allclose(r.q[0], q0, atol=1e-9)
+    assert_constraints_hold(model, task, r)
+    tmax = np.where(r.tau >= 0, model.torque_pos, model.torque_neg)
+    effort = trapezoid_weights(r.times) @ np.sum((r.tau / tmax) ** 2, axis=1)
+    assert r.solver["objective_value"] == pytest.approx(effort)
+
+
+def test_unreachable_target_fails_at_once_with_the_distance(model):
+    task = Task.from_dict(small_task(waypoints=[{"time": 0.0, "position": [0.30, 0.0, 0.30]},
+                                                {"time": 1.0, "position": [1.5, 0.3, 0.3]}]))
+    with pytest.raises(UnreachableError, match=r"waypoint 1 \(t = 1 s\): target .* is out of reach by 0\.\d+ m"):
+        predict(task, model)
+
+
+def test_progress_can_stop_the_solve(model):
+    events = []
+
+    def progress(e):
+        events.append(e)
+        return len(events) < 3
+
+    with pytest.raises(PredictionCancelled):
+        predict(Task.from_dict(small_task()), model, progress=progress)
+    assert len(events) == 3 and {"iteration", "objective", "infeasibility"} <= set(events[0])
+
+
+def test_iteration_limit_is_a_failure_not_a_success(model):
+    r = predict(Task.from_dict(small_task(options={"max_iterations": 2, "coarse_samples": 0})), model)
+    assert not r.success and r.solver["status"] == "Maximum_Iterations_Exceeded"
