@@ -1,5 +1,5 @@
 # Santos Ergonomics: the two quick-start commands (README.md) and nothing hidden.
-#   make demo   set up .venv from the pinned dependencies and run the main job
+#   make demo   set up .venv from the pinned dependencies and run the main job (predict the 1 kg curl)
 #   make test   set up .venv and run the whole test suite
 PYTHON ?= python3
 VENV   := .venv
@@ -14,10 +14,13 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/python -m solver summary
+	mkdir -p out
+	$(VENV)/bin/python -m solver predict solver/examples/biceps_curl_1kg.json --quiet \
+		-o out/biceps_curl_1kg.json --csv out/biceps_curl_1kg.csv
+	@echo "result: out/biceps_curl_1kg.json and out/biceps_curl_1kg.csv"
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest
 
 clean:
-	rm -rf $(VENV) *.egg-info .pytest_cache
+	rm -rf $(VENV) *.egg-info .pytest_cache out

@@ -2,10 +2,15 @@
 """Shared fixtures: the default model (loaded once) and a seeded random generator."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import os
 
-from solver import Model, load_model
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):      # as the solver's own process (solver/__main__.py)
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from solver import Model, load_model  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -228,3 +228,17 @@ def test_progress_can_stop_the_solve(model):
 def test_iteration_limit_is_a_failure_not_a_success(model):
     r = predict(Task.from_dict(small_task(options={"max_iterations": 2, "coarse_samples": 0})), model)
     assert not r.success and r.solver["status"] == "Maximum_Iterations_Exceeded"
+
+
+def test_readme_examples_table_is_current(results):
+    """README.md's table of the four examples shows what the solver predicts now (to 1 %)."""
+    import re
+    text = (ROOT / "README.md").read_text().split("<!-- examples-table -->")[1]
+    rows = re.findall(r"^\| (biceps curl|lever pull), ([\d.]+ (?:kg|N)) \| ([\d.]+) \| ([\d.]+) \|", text, re.M)
+    assert len(rows) == 4
+    names = {"biceps curl": "biceps_curl_{}", "lever pull": "lever_pull_{}"}
+    for kind, load, paper, ours in rows:
+        name = names[kind].format(load.replace(" ", ""))
+        assert results[name][1].total_J == pytest.approx(float(ours), rel=0.01), name
+    import solver
+    assert solver.Task is Task and callable(solver.predict)

@@ -1,0 +1,77 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Benchmark: solve the paper's four examples, each in a fresh Python process (cold start included).
+
+Prints per example: wall time of predict() (building the CasADi functions and IPOPT included), the whole process
+(imports too), IPOPT iterations, time per iteration, energy against the paper; then the median. With --hessian it
+also compares IPOPT's exact Hessian with its limited-memory (L-BFGS) approximation on the 1 kg curl.
+Usage: python bench/bench_examples.py [--hessian] [--repeat N]
+Not a test: it prints figures; docs/performance.md records them.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER_J = {"biceps_curl_1kg": 224.80, "biceps_curl_25kg": 699.22, "lever_pull_10N": 248.99, "lever_pull_500N": 917.04}
+
+CHILD = r"""
+import json, os, sys, time
+t0 = time.perf_counter()
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):   # as python -m solver does (solver/__main__.py)
+    os.environ.setdefault(var, "1")
+sys.path.insert(0, sys.argv[1])
+from solver.predict import predict
+from solver.task import Task
+d = json.load(open(sys.argv[2]))
+d["options"].update(json.loads(sys.argv[3]))
+task = Task.from_dict(d)
+t1 = time.perf_counter()
+r = predict(task)
+t2 = time.perf_counter()
+its = r.solver["iterations_best_start"]
+print(json.dumps({"predict_s": t2 - t1, "process_s": t2 - t0, "iterations": r.solver["iterations"],
+                  "phases": its, "success": r.success, "total_J": r.total_J, "build_s": r.solver["build_time_s"]}))
+"""
+
+
+def run(name: str, options: dict) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), str(ROOT / "solver" / "examples" / f"{name}.json"),
+                          json.dumps(options)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hessian", action="store_true", help="also compare exact and limited-memory Hessians")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per example (the median is reported)")
+    args = ap.parse_args()
+    print(f"{'example':<18} {'predict s':>9} {'process s':>9} {'build s':>7} {'iterations':>18} {'ms/iter':>7} "
+          f"{'ours J':>8} {'paper J':>8} {'ok':>3}")
+    times = []
+    for name in PAPER_J:
+        runs = [run(name, {}) for _ in range(args.repeat)]
+        r = sorted(runs, key=lambda x: x["predict_s"])[len(runs) // 2]
+        times.append(r["predict_s"])
+        phases = "+".join(f"{v}" for v in r["phases"].values()) + f" ({'+'.join(r['phases'])})"
+        print(f"{name:<18} {r['predict_s']:>9.2f} {r['process_s']:>9.2f} {r['build_s']:>7.2f} {phases:>18} "
+              f"{1000 * r['predict_s'] / max(r['iterations'], 1):>7.1f} {r['total_J']:>8.2f} {PAPER_J[name]:>8.2f} "
+              f"{'yes' if r['success'] else 'NO':>3}", flush=True)
+    print(f"median predict wall time: {statistics.median(times):.2f} s (max {max(times):.2f} s)")
+    if args.hessian:
+        print("\nHessian choice, 1 kg curl, full grid only (no coarse start):")
+        for h in ("exact", "limited-memory"):
+            t0 = time.perf_counter()
+            r = run("biceps_curl_1kg", {"hessian": h, "coarse_samples": 0})
+            print(f"  {h:<15} {r['predict_s']:7.2f} s  {r['iterations']:5d} iterations  {r['total_J']:8.2f} J  "
+                  f"{'converged' if r['success'] else 'FAILED'}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
