@@ -242,3 +242,15 @@ def test_readme_examples_table_is_current(results):
         assert results[name][1].total_J == pytest.approx(float(ours), rel=0.01), name
     import solver
     assert solver.Task is Task and callable(solver.predict)
+
+
+def test_infeasible_task_reports_the_violated_constraints(model):
+    """60 kg in the hand is beyond the model's strength: a failure naming each violated limit and by how much."""
+    task = Task.from_dict(small_task(loads=[{"link": 21, "point": "grip", "mass": 60.0}],
+                                     options={"max_iterations": 60, "coarse_samples": 0}))
+    r = predict(task, model)
+    assert not r.success
+    violated = r.data["constraints"]["violated"]
+    assert violated and all(" by " in v or " mm from " in v for v in violated)
+    assert any(v.startswith("torque limit of ") and v.endswith(" N m") for v in violated)
+    assert r.data["constraints"]["violations"]["torque_limit_Nm"] > 1.0
