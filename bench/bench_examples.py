@@ -14,7 +14,6 @@ import json
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -66,7 +65,6 @@ def main() -> int:
     if args.hessian:
         print("\nHessian choice, 1 kg curl, full grid only (no coarse start):")
         for h in ("exact", "limited-memory"):
-            t0 = time.perf_counter()
             r = run("biceps_curl_1kg", {"hessian": h, "coarse_samples": 0})
             print(f"  {h:<15} {r['predict_s']:7.2f} s  {r['iterations']:5d} iterations  {r['total_J']:8.2f} J  "
                   f"{'converged' if r['success'] else 'FAILED'}", flush=True)

@@ -189,7 +189,7 @@ def inverse_dynamics(model: Model, q: Any, qd: Any, qdd: Any, loads: Sequence[Lo
 def _mass_matrix_function(model: Model) -> ca.Function:
     def build() -> ca.Function:
         n = model.n_dof
-        q, qd, qdd = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("qdd", n)
+        q, qdd = ca.SX.sym("q", n), ca.SX.sym("qdd", n)
         tau = inverse_dynamics_sx(model, q, ca.SX.zeros(n), qdd, stiffness=0.0, gravity=False)
         return ca.Function("mass_matrix", [q], [ca.jacobian(tau, qdd)], ["q"], ["M"])
     return cached(model, "mass_matrix", build)

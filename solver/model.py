@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .checks import number
 from .rig import RigError, derive_dh, link_inertias
 
 __all__ = ["Joint", "Link", "Model", "RigError", "load_model", "DEFAULT_RIG"]
@@ -117,17 +118,7 @@ class Model:
 def _number(table: dict, key: str, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
     if key not in table:
         raise RigError(f"{where}: missing field '{key}'")
-    v = table[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise RigError(f"{where}: field '{key}' must be a number, got {v!r}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise RigError(f"{where}: field '{key}' is not finite ({v})")
-    if positive and v <= 0.0:
-        raise RigError(f"{where}: field '{key}' must be positive, got {v}")
-    if nonneg and v < 0.0:
-        raise RigError(f"{where}: field '{key}' must not be negative, got {v}")
-    return v
+    return number(table[key], f"{where}: field '{key}'", RigError, positive=positive, nonneg=nonneg)
 
 
 def _vector(table: dict, key: str, where: str, size: int = 3, *, unit: bool = False) -> np.ndarray:
@@ -136,12 +127,7 @@ def _vector(table: dict, key: str, where: str, size: int = 3, *, unit: bool = Fa
     v = table[key]
     if not isinstance(v, list) or len(v) != size:
         raise RigError(f"{where}: field '{key}' must be a list of {size} numbers, got {v!r}")
-    for x in v:
-        if isinstance(x, bool) or not isinstance(x, (int, float)):
-            raise RigError(f"{where}: field '{key}' must be a list of {size} numbers, got {v!r}")
-    arr = np.array(v, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        raise RigError(f"{where}: field '{key}' is not finite ({v})")
+    arr = np.array([number(x, f"{where}: field '{key}'[{i}]", RigError) for i, x in enumerate(v)])
     if unit:
         norm = float(np.linalg.norm(arr))
         if norm < 1e-9:

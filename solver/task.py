@@ -8,12 +8,13 @@ Validation errors name the field and the problem.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .checks import number
 
 __all__ = ["TaskError", "Waypoint", "Path3", "TaskLoad", "Options", "Task", "SCHEMA"]
 
@@ -27,16 +28,7 @@ class TaskError(ValueError):
 
 
 def _num(v: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise TaskError(f"{where} must be a number, got {json.dumps(v)}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise TaskError(f"{where} must be finite, got {v}")
-    if positive and v <= 0:
-        raise TaskError(f"{where} must be positive, got {v:g}")
-    if nonneg and v < 0:
-        raise TaskError(f"{where} must not be negative, got {v:g}")
-    return v
+    return number(v, where, TaskError, positive=positive, nonneg=nonneg)
 
 
 def _int(v: Any, where: str, minimum: int) -> int:

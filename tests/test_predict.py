@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from solver import Load, end_effector_position, inverse_dynamics, load_model
+from solver import Load, end_effector_position, inverse_dynamics
 from solver.bspline import BSpline
 from solver.energy import basal_rate, heat_coefficients, trapezoid_weights
 from solver.predict import PredictionCancelled, UnreachableError, _problem, _Spec, predict
@@ -104,6 +104,8 @@ def test_prediction_beats_a_feasible_initial_guess(results, name):
     guess = r.data["initial_guess"]
     if guess["feasible"]:
         assert r.total_J < guess["total_J"]
+    if name in ("biceps_curl_1kg", "lever_pull_10N"):      # the light tasks do start feasible
+        assert guess["feasible"] and guess["violated"] == []
 
 
 def test_calibrated_1kg_curl_matches_the_paper(results):

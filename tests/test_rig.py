@@ -173,11 +173,11 @@ def test_valid_document_parses(doc):
     (lambda d: d["joint"][2].update(lower=10.0, upper=-10.0),
      r"joint 3 \(spine1_axial_rotation\): lower limit 10 deg is above upper limit -10 deg"),
     (lambda d: d["joint"][17].update(torque_pos=math.nan),
-     r"joint 18 \(elbow_flexion\): field 'torque_pos' is not finite"),
+     r"joint 18 \(elbow_flexion\): field 'torque_pos' must be finite"),
     (lambda d: d["joint"][17].update(torque_neg=0.0),
      r"joint 18 \(elbow_flexion\): field 'torque_neg' must be positive"),
     (lambda d: d["joint"][0].update(centre=[0.0, math.inf, 0.0]),
-     r"joint 1 \(spine1_lateral_bending\): field 'centre' is not finite"),
+     r"joint 1 \(spine1_lateral_bending\): field 'centre'\[1\] must be finite"),
     (lambda d: d["joint"][0].update(axis=[0.0, 0.0]), r"joint 1 \(spine1_lateral_bending\): field 'axis' must be"),
     (lambda d: d["joint"][0].update(axis=[0.0, 0.0, 0.0]), r"field 'axis' must be a non-zero direction"),
     (lambda d: d["joint"][20].update(stiffness=-1.0), r"joint 21 \(wrist_flexion\): field 'stiffness' must not"),
@@ -187,14 +187,14 @@ def test_valid_document_parses(doc):
     (lambda d: d["joint"][1].update(name="Spine Flexion"), r"must be a snake_case identifier"),
     (lambda d: d["segment"][7].update(mass=0.0), r"segment 8 \(right_upper_arm\): field 'mass' must be positive"),
     (lambda d: d["segment"][7].update(mass=-2.0), r"segment 8 \(right_upper_arm\): field 'mass' must be positive"),
-    (lambda d: d["segment"][0].update(mass=math.nan), r"segment 1 \(lumbar\): field 'mass' is not finite"),
+    (lambda d: d["segment"][0].update(mass=math.nan), r"segment 1 \(lumbar\): field 'mass' must be finite"),
     (lambda d: d["segment"][0].update(joint="knee"), r"segment 1 \(lumbar\): field 'joint' names unknown joint"),
     (lambda d: d["segment"][0].pop("com"), r"segment 1 \(lumbar\): missing field 'com'"),
     (lambda d: d["segment"][0].update(gyration=[-0.1, 0.1]), r"field 'gyration' must not be negative"),
     (lambda d: d["segment"][0].update(distal=[0.0, 0.0, 0.0]), r"'proximal' and 'distal' coincide"),
     (lambda d: d["model"].pop("body_mass"), r"\[model\]: missing field 'body_mass'"),
     (lambda d: d["model"].update(body_mass=0.0), r"\[model\]: field 'body_mass' must be positive"),
-    (lambda d: d["model"].update(gravity=[0.0, math.nan, 0.0]), r"\[model\]: field 'gravity' is not finite"),
+    (lambda d: d["model"].update(gravity=[0.0, math.nan, 0.0]), r"\[model\]: field 'gravity'\[1\] must be finite"),
     (lambda d: d["model"].update(base_x_axis=[1.0, 0.0, 0.0]), r"base_x_axis must be normal"),
     (lambda d: d.pop("end_effector"), r"missing table \[end_effector\]"),
     (lambda d: d["end_effector"].update(x_axis=[1.0, 0.0, 0.0]), r"x_axis must not be parallel"),
@@ -216,7 +216,7 @@ def test_file_errors(tmp_path):
         load_model(bad)
     nan = tmp_path / "nan.toml"
     nan.write_text(DEFAULT_RIG.read_text().replace("mass = 8.50", "mass = nan"))
-    with pytest.raises(RigError, match=r"nan.toml: segment 1 \(lumbar\): field 'mass' is not finite"):
+    with pytest.raises(RigError, match=r"nan.toml: segment 1 \(lumbar\): field 'mass' must be finite"):
         load_model(nan)
     assert issubclass(RigError, ValueError)
 
