@@ -82,19 +82,28 @@ class BSpline:
         k = knots[derivative:len(knots) - derivative]
         return _basis(k, p - derivative, t) @ D
 
-    def fit(self, t: np.ndarray, values: np.ndarray, rest: bool = False) -> np.ndarray:
+    def fit(self, t: np.ndarray, values: np.ndarray, rest: bool = False, exact_t: np.ndarray | None = None,
+            exact_values: np.ndarray | None = None) -> np.ndarray:
         """Least-squares control points (n_control, columns) of samples `values` (len(t), columns) at t.
 
-        With rest=True the first two and last two control points are tied, so the fit starts and ends at rest.
+        rest=True ties the first two and the last two control points, so the profile starts and ends at rest.
+        exact_t / exact_values: times and values (len, columns) the profile must pass through exactly.
         """
         B = self.basis(t)
         values = np.asarray(values, float)
-        if not rest:
-            return np.linalg.lstsq(B, values, rcond=None)[0]
         n = self.n_control
-        T = np.zeros((n, n - 2))                 # P = T R with P0 = P1 and P(n-2) = P(n-1)
-        T[0, 0] = T[1, 0] = 1.0
-        for i in range(2, n - 2):
-            T[i, i - 1] = 1.0
-        T[n - 2, n - 3] = T[n - 1, n - 3] = 1.0
-        return T @ np.linalg.lstsq(B @ T, values, rcond=None)[0]
+        T = np.eye(n)
+        if rest:                                 # P = T R with P0 = P1 and P(n-2) = P(n-1)
+            T = np.zeros((n, n - 2))
+            T[0, 0] = T[1, 0] = 1.0
+            for i in range(2, n - 2):
+                T[i, i - 1] = 1.0
+            T[n - 2, n - 3] = T[n - 1, n - 3] = 1.0
+        A = B @ T
+        if exact_t is None or len(exact_t) == 0:
+            return T @ np.linalg.lstsq(A, values, rcond=None)[0]
+        C = self.basis(np.asarray(exact_t, float)) @ T
+        m = C.shape[0]
+        kkt = np.block([[A.T @ A, C.T], [C, np.zeros((m, m))]])
+        rhs = np.vstack([A.T @ values, np.asarray(exact_values, float)])
+        return T @ np.linalg.lstsq(kkt, rhs, rcond=None)[0][:T.shape[1]]

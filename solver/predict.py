@@ -431,38 +431,48 @@ def check_reach(model: Model, targets: _Targets) -> list[np.ndarray]:
     return postures
 
 
+GUESS_ANCHORS = 6      # start-guess postures per task duration between consecutive hand targets
+
+
 def _initial_guess(model: Model, task: Task, targets: _Targets, reach: list[np.ndarray], spline: BSpline,
                    q_init: np.ndarray | None, loads: tuple[Load, ...]) -> np.ndarray:
-    """Control points: at each hand target the posture that holds the loads with the least static effort (near
-    the reach posture), joined smoothly in time; a fixed initial posture is kept."""
+    """Control points of the start: postures that hold the loads with the least static effort, at each hand
+    target and at points on the straight line between consecutive targets, joined in time by the spline, which
+    passes exactly through the targets' postures. A fixed initial posture is kept."""
     structure = tuple((l.link, l.frame) for l in loads)
     load_p = load_parameters(loads)
-    anchors: list[tuple[float, np.ndarray]] = []
-    for t, p, tol, q_reach in zip(targets.times, targets.points, targets.tolerances, reach):
+    stations = []                          # (time, hand position, tolerance, IK start, exact?)
+    for i, (t, p, tol, q_reach) in enumerate(zip(targets.times, targets.points, targets.tolerances, reach)):
+        stations.append((t, p, tol, q_reach, True))
+        if i + 1 < len(targets.times):
+            t1, p1, q1 = targets.times[i + 1], targets.points[i + 1], reach[i + 1]
+            k = int(round((t1 - t) / (task.duration / GUESS_ANCHORS)))
+            for j in range(1, k):
+                s = j / k
+                stations.append((t + s * (t1 - t), p + s * (p1 - p), 0.01, q_reach + s * (q1 - q_reach), False))
+    anchors: list[tuple[float, np.ndarray, bool]] = []
+    for t, p, tol, q_reach, exact in stations:
         if q_init is not None and t < 1e-9:
-            anchors.append((0.0, q_init))
+            anchors.append((0.0, q_init, True))
             continue
-        start = anchors[-1][1] if anchors else q_reach
-        q, ok = holding_posture(model, p, tol, structure, load_p, start)
+        q, ok = holding_posture(model, p, tol, structure, load_p, anchors[-1][1] if anchors else q_reach)
         if not ok:
             q, ok = holding_posture(model, p, tol, structure, load_p, q_reach)
-        anchors.append((float(t), q if ok else posture_for(model, p, q_reach)))
+        anchors.append((float(t), q if ok else posture_for(model, p, q_reach), exact))
     if q_init is not None and anchors[0][0] > 1e-9:
-        anchors.insert(0, (0.0, q_init))
+        anchors.insert(0, (0.0, q_init, True))
     times = task.times
     at = np.array([a[0] for a in anchors])
     aq = np.array([a[1] for a in anchors])
-    qs = np.empty((len(times), model.n_dof))
-    for k, t in enumerate(times):
-        if t <= at[0]:
-            qs[k] = aq[0]
-        elif t >= at[-1]:
-            qs[k] = aq[-1]
-        else:
-            i = int(np.searchsorted(at, t, side="right")) - 1
-            s = (t - at[i]) / (at[i + 1] - at[i])
-            qs[k] = aq[i] + s * s * (3 - 2 * s) * (aq[i + 1] - aq[i])
-    P = spline.fit(times, qs, rest=task.options.rest_to_rest)
+    qs = np.column_stack([np.interp(times, at, aq[:, j]) for j in range(model.n_dof)])
+    exact = np.array([a[2] for a in anchors])
+    ex_t, ex_q = at[exact], aq[exact]
+    if task.options.rest_to_rest:          # rest-tied end control points: the spline's end values are P0, P(n-1)
+        keep = (ex_t > 1e-9) & (ex_t < task.duration - 1e-9)
+        P = spline.fit(times, qs, rest=True, exact_t=np.r_[0.0, ex_t[keep], task.duration],
+                       exact_values=np.vstack([qs[0], ex_q[keep], qs[-1]]))
+    else:
+        P = spline.fit(times, qs, exact_t=ex_t, exact_values=ex_q)
     if q_init is not None:
         P[0] = q_init
         if task.options.rest_to_rest:
@@ -620,7 +630,7 @@ def _evaluate(model: Model, task: Task, loads: tuple[Load, ...], targets: _Targe
         if d > tol + HAND_SLACK:
             violated.append(f"grip at {label} is {1000 * d:.2f} mm from its target (tolerance {1000 * tol:.2f} mm)")
     if v_rest > REST_SLACK:
-        violated.append(f"not at rest at the start or end: joint speed {v_rest:.2e} rad/s")
+        violated.append(f"rest at the start or end violated by a joint speed of {v_rest:.2e} rad/s")
     if opts.objective == "metabolic":
         value = energy.total_J
     else:

@@ -104,8 +104,16 @@ def test_prediction_beats_a_feasible_initial_guess(results, name):
     guess = r.data["initial_guess"]
     if guess["feasible"]:
         assert r.total_J < guess["total_J"]
-    if name in ("biceps_curl_1kg", "lever_pull_10N"):      # the light tasks do start feasible
-        assert guess["feasible"] and guess["violated"] == []
+
+
+def test_prediction_beats_a_feasible_start(model):
+    """Started from a motion that satisfies every constraint (the effort optimum), the energy goes down."""
+    effort = predict(Task.from_dict(small_task(options={"objective": "effort"})), model)
+    assert effort.success
+    r = predict(Task.from_dict(small_task()), model, warm_start=effort)
+    guess = r.data["initial_guess"]
+    assert guess["feasible"] and guess["violated"] == [] and guess["total_J"] == pytest.approx(effort.total_J)
+    assert r.success and r.total_J < guess["total_J"] - 1.0
 
 
 def test_calibrated_1kg_curl_matches_the_paper(results):
