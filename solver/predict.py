@@ -510,8 +510,8 @@ def predict(task: Task, model: Model | None = None, progress: Progress | None = 
     """Predict the motion of `task`: the energy-minimising (or effort-minimising) joint profiles.
 
     model: default the task's rig (or rigs/santos21.toml). progress: called with a dict per IPOPT iteration
-    ({"event": "iteration", "iteration", "objective", "infeasibility", "start"}); returning False stops the solve
-    (PredictionCancelled). warm_start: a previous Result (or control points) to start from.
+    ({"event": "iteration", "start", "phase", "iteration", "objective", "infeasibility"}); returning False stops
+    the solve (PredictionCancelled). warm_start: a previous Result (or control points) to start from.
     Raises TaskError (invalid task), UnreachableError; a solve that does not converge returns a Result with
     success False and the violated constraints listed.
     """
