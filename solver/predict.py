@@ -92,6 +92,41 @@ def _blockdiag(M: ca.MX, width: int) -> ca.MX:
     return ca.diagcat(*ca.horzsplit(M, width))
 
 
+def _kernels(model: Model, structure: tuple[tuple[int, str], ...], objective: str) -> tuple[ca.Function, ...]:
+    """Per-sample SX kernels on w = [q, qd, qdd, y] and the hand kernels, cached per model, loads and objective
+    (the coarse and full grids share them): node_val, node_jac, node_hess, node_obj, tau, hand_jac, hand_hess."""
+    def build() -> tuple[ca.Function, ...]:
+        n, nl = model.n_dof, len(structure)
+        metab = objective == "metabolic"
+        ny = 4 * n if metab else 0
+        m = 2 * n if metab else n
+        w = ca.SX.sym("w", 3 * n + ny)
+        q, qd, qdd, y = w[:n], w[n:2 * n], w[2 * n:3 * n], w[3 * n:]
+        L = ca.SX.sym("loads", LOAD_PARAMS, nl)
+        tau = inverse_dynamics_sx(model, q, qd, qdd, structure, L, 1.0)
+        if metab:
+            tp, tn, pp, pn = y[:n], y[n:2 * n], y[2 * n:3 * n], y[3 * n:]
+            c = ca.vertcat(tau - (tp - tn), (tp - tn) * qd - (pp - pn))
+            e = ca.SX(0)
+        else:
+            c = tau
+            tmax = ca.if_else(tau >= 0, ca.DM(model.torque_pos), ca.DM(model.torque_neg))
+            e = ca.sumsqr(tau / tmax)
+        mu, sw = ca.SX.sym("mu", m), ca.SX.sym("sw")
+        qh, tg, lam = ca.SX.sym("q", n), ca.SX.sym("target", 4), ca.SX.sym("lam")
+        T = frames_sx(model, qh)[-1]
+        grip = T[:3, :3] @ ca.DM(model.end_effector) + T[:3, 3]
+        d = ca.sumsqr(grip - tg[:3]) * tg[3]              # squared distance / tolerance^2
+        return (ca.Function("node_val", [w, L], [c]),
+                ca.Function("node_jac", [w, L], [c, ca.jacobian(c, w)]),
+                ca.Function("node_hess", [w, L, mu, sw], [ca.hessian(ca.dot(mu, c) + sw * e, w)[0]]),
+                ca.Function("node_obj", [w, L], [e, ca.gradient(e, w)]),
+                ca.Function("tau", [w, L], [tau]),
+                ca.Function("hand_jac", [qh, tg], [d, ca.gradient(d, qh).T]),
+                ca.Function("hand_hess", [qh, tg, lam], [lam * ca.hessian(d, qh)[0]]))
+    return cached(model, ("kernels", structure, objective), build)
+
+
 class _Problem:
     """One NLP structure for one model: kernels, derivative functions and the IPOPT solver object.
 
@@ -112,37 +147,13 @@ class _Problem:
         self.weights = trapezoid_weights(self.times)
         ny = 4 * n if metab else 0
         m = 2 * n if metab else n
-        nw = 3 * n + ny
         self.n, self.N, self.ncp, self.ny, self.m, self.nt, self.nl = n, N, ncp, ny, m, nt, nl
         self.nP = n * ncp
         self.nx = self.nP + ny * N
 
-        # ---- per-sample kernels (SX) on w = [q, qd, qdd, y] ---------------------------------------------
-        w = ca.SX.sym("w", nw)
-        q, qd, qdd, y = w[:n], w[n:2 * n], w[2 * n:3 * n], w[3 * n:]
-        L = ca.SX.sym("loads", LOAD_PARAMS, nl)
-        tau = inverse_dynamics_sx(model, q, qd, qdd, spec.structure, L, 1.0)
-        if metab:
-            tp, tn, pp, pn = y[:n], y[n:2 * n], y[2 * n:3 * n], y[3 * n:]
-            c = ca.vertcat(tau - (tp - tn), (tp - tn) * qd - (pp - pn))
-            e = ca.SX(0)
-        else:
-            c = tau
-            tmax = ca.if_else(tau >= 0, ca.DM(model.torque_pos), ca.DM(model.torque_neg))
-            e = ca.sumsqr(tau / tmax)
-        mu, sw = ca.SX.sym("mu", m), ca.SX.sym("sw")
-        node_val = ca.Function("node_val", [w, L], [c])
-        node_jac = ca.Function("node_jac", [w, L], [c, ca.jacobian(c, w)])
-        node_hess = ca.Function("node_hess", [w, L, mu, sw], [ca.hessian(ca.dot(mu, c) + sw * e, w)[0]])
-        node_obj = ca.Function("node_obj", [w, L], [e, ca.gradient(e, w)])
-        self.tau_fun = ca.Function("tau", [w, L], [tau])
-
-        qh, tg, lam = ca.SX.sym("q", n), ca.SX.sym("target", 4), ca.SX.sym("lam")
-        T = frames_sx(model, qh)[-1]
-        grip = T[:3, :3] @ ca.DM(model.end_effector) + T[:3, 3]
-        d = ca.sumsqr(grip - tg[:3]) * tg[3]              # squared distance / tolerance^2
-        hand_jac = ca.Function("hand_jac", [qh, tg], [d, ca.gradient(d, qh).T])
-        hand_hess = ca.Function("hand_hess", [qh, tg, lam], [lam * ca.hessian(d, qh)[0]])
+        node_val, node_jac, node_hess, node_obj, self.tau_fun, hand_jac, hand_hess = _kernels(
+            model, spec.structure, spec.objective)
+        nw = node_jac.size1_in(0)
 
         # ---- constant linear maps from x (vec(P) column-major: joint j's control points contiguous) -----
         B = [self.spline.basis(self.times, k) for k in range(3)]
