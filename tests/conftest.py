@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import os
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):      # as the solver's own process (solver/__main__.py)
-    os.environ.setdefault(_var, "1")
+# One BLAS/OpenMP thread, as in the solver's own process (solver/__main__.py), and forced here: the tests assert
+# which local optimum IPOPT reaches, so the linear algebra must not depend on the caller's thread settings.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ[_var] = "1"
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
