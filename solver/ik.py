@@ -90,12 +90,14 @@ def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...]) -> ca.
 
 def holding_posture(model: Model, target: Sequence[float], tolerance: float, structure: tuple[tuple[int, str], ...],
                     load_params: np.ndarray, start: np.ndarray, q_ref: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, bool]:
+                    ) -> tuple[np.ndarray, bool, str]:
     """The posture that holds the loads still with the least static effort sum (tau / tau_max)^2, with the grip
-    within `tolerance` of `target` and the torques within their limits. Returns (posture, converged)."""
+    within `tolerance` of `target` and the torques within their limits. Returns (posture, converged, IPOPT's status);
+    "Infeasible_Problem_Detected" means the loads are beyond the model's static strength there."""
     solver = _holding_solver(model, structure)
     q_ref = model.neutral if q_ref is None else q_ref
     p = np.r_[np.asarray(target, float), 1.0 / tolerance ** 2, np.asarray(load_params).T.ravel(), q_ref]
     sol = solver(x0=np.clip(start, model.lower, model.upper), p=p, lbx=model.lower, ubx=model.upper,
                  lbg=np.r_[-np.inf, -model.torque_neg], ubg=np.r_[1.0, model.torque_pos])
-    return np.array(sol["x"]).ravel(), bool(solver.stats()["success"])
+    stats = solver.stats()
+    return np.array(sol["x"]).ravel(), bool(stats["success"]), str(stats["return_status"])

@@ -261,15 +261,13 @@ class _Problem:
 
         def handler(it: int, f: float, x: np.ndarray, g: np.ndarray) -> bool:
             nonlocal stopped
-            if report is None:
-                return True
             viol = float(np.max(np.r_[0.0, lbg - g, g - ubg, lbx - x, x - ubx]))
             if report(it, f, viol) is False:
                 stopped = True
                 return False
             return True
 
-        self.handler, self._callback.iteration = handler, 0
+        self.handler, self._callback.iteration = (handler if report is not None else None), 0
         try:
             sol = self.solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         finally:
@@ -466,9 +464,9 @@ def _initial_guess(model: Model, task: Task, targets: _Targets, reach: list[np.n
         if q_init is not None and t < 1e-9:
             anchors.append((0.0, q_init, True))
             continue
-        q, ok = holding_posture(model, p, tol, structure, load_p, anchors[-1][1] if anchors else q_reach)
-        if not ok:
-            q, ok = holding_posture(model, p, tol, structure, load_p, q_reach)
+        q, ok, status = holding_posture(model, p, tol, structure, load_p, anchors[-1][1] if anchors else q_reach)
+        if not ok and status != "Infeasible_Problem_Detected":     # another start may still converge
+            q, ok, _ = holding_posture(model, p, tol, structure, load_p, q_reach)
         anchors.append((float(t), q if ok else posture_for(model, p, q_reach), exact))
     if q_init is not None and anchors[0][0] > 1e-9:
         anchors.insert(0, (0.0, q_init, True))
@@ -580,12 +578,10 @@ def predict(task: Task, model: Model | None = None, progress: Progress | None = 
                 continue
 
             def report(it: int, f: float, viol: float, _k: int = k, _phase: str = phase) -> bool:
-                if progress is None:
-                    return True
                 return progress({"event": "iteration", "start": _k, "phase": _phase, "iteration": it,
                                  "objective": f, "infeasibility": viol}) is not False
 
-            Pk, stats, stopped = pr.solve(Pk, params, load_p, q_init, report)
+            Pk, stats, stopped = pr.solve(Pk, params, load_p, q_init, report if progress is not None else None)
             phase_iterations[phase] = int(stats.get("iter_count", 0))
             iterations += phase_iterations[phase]
             if stopped:
