@@ -120,12 +120,11 @@ def cmd_predict(args: argparse.Namespace) -> int:
             _emit(event)
         return stop["signal"] is None
 
+    result = None
     try:
         result = predict(task, model, progress=progress, warm_start=warm)
     except PredictionCancelled:
-        signum = stop["signal"] or signal.SIGINT
-        return _error("cancelled", f"stopped by {signal.Signals(signum).name}; no result written",
-                      EXIT_SIGNAL[signum], quiet)
+        pass
     except UnreachableError as e:
         return _error("unreachable", str(e), EXIT_INVALID, quiet)
     except TaskError as e:
@@ -133,9 +132,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-    if stop["signal"] is not None:
-        return _error("cancelled", f"stopped by {signal.Signals(stop['signal']).name}; no result written",
-                      EXIT_SIGNAL[stop["signal"]], quiet)
+    if result is None or stop["signal"] is not None:     # stopped during the solve, or just after it
+        signum = stop["signal"] or signal.SIGINT
+        return _error("cancelled", f"stopped by {signal.Signals(signum).name}; no result written",
+                      EXIT_SIGNAL[signum], quiet)
     print(result.summary(), file=sys.stderr, flush=True)
     if not result.success:
         violated = result.data["constraints"]["violated"]

@@ -92,7 +92,6 @@ def metabolic(model: Model, times: Any, tau: Any, qd: Any) -> Metabolic:
     """Metabolic rates along a motion sampled at `times` (s), with tau (N m) and qd (rad/s) of shape (samples, n)."""
     tau, qd = np.asarray(tau, float), np.asarray(qd, float)
     times = np.asarray(times, float)
-    hp, hn = heat_coefficients(model)
     power = np.abs(tau * qd)
-    heat = hp * np.maximum(tau, 0.0) + hn * np.maximum(-tau, 0.0)
+    heat = model.heat_scale * np.abs(tau) / model.torque_limit(tau)      # h_m |tau| with h_m = scale / limit
     return Metabolic(times=times, power_joint=power, heat_joint=heat, basal=np.full(len(times), basal_rate(model)))

@@ -98,6 +98,10 @@ class Model:
     torque_pos = property(lambda self: self.per_joint("torque_pos"), doc="Max actuator torque driving q up, N m.")
     torque_neg = property(lambda self: self.per_joint("torque_neg"), doc="Max actuator torque driving q down, N m.")
 
+    def torque_limit(self, tau: np.ndarray) -> np.ndarray:
+        """The actuator torque limit (N m, positive) in the direction of each torque; tau is (..., n)."""
+        return np.where(np.asarray(tau) >= 0, self.torque_pos, self.torque_neg)
+
     @property
     def moving_mass(self) -> float:
         """Total mass carried by the chain's links, kg."""

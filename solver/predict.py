@@ -298,6 +298,7 @@ class _IterationCallback(ca.Callback):
         ca.Callback.__init__(self)
         self.problem = problem
         self.iteration = 0
+        self.names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
         self.construct("santos_progress", {})
 
     def get_n_in(self) -> int:
@@ -324,8 +325,7 @@ class _IterationCallback(ca.Callback):
         handler = self.problem.handler
         keep_going = True
         if handler is not None:
-            names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
-            x, f, g = (np.array(arg[names.index(k)]).ravel() for k in ("x", "f", "g"))
+            x, f, g = (np.array(arg[self.names.index(k)]).ravel() for k in ("x", "f", "g"))
             keep_going = handler(self.iteration, float(f[0]), x, g)
         return [0 if keep_going else 1]
 
@@ -482,9 +482,17 @@ def _initial_guess(model: Model, task: Task, targets: _Targets, reach: list[np.n
                        exact_values=np.vstack([qs[0], ex_q[keep], qs[-1]]))
     else:
         P = spline.fit(times, qs, exact_t=ex_t, exact_values=ex_q)
+    return _pinned(P, q_init, task.options.rest_to_rest)
+
+
+def _pinned(P: np.ndarray, q_init: np.ndarray | None, rest: bool) -> np.ndarray:
+    """Control points P with the rest ties (first two and last two equal) and a fixed start posture applied."""
+    P = P.copy()
+    if rest:
+        P[1], P[-2] = P[0], P[-1]
     if q_init is not None:
         P[0] = q_init
-        if task.options.rest_to_rest:
+        if rest:
             P[1] = q_init
     return P
 
@@ -558,14 +566,8 @@ def predict(task: Task, model: Model | None = None, progress: Progress | None = 
     starts = [P0]
     rng = np.random.default_rng(opts.seed)
     for _ in range(opts.multistart - 1):
-        Pk = P0 + rng.normal(0.0, 0.15, P0.shape) * (model.upper - model.lower) / 2
-        if opts.rest_to_rest:
-            Pk[1], Pk[-2] = Pk[0], Pk[-1]
-        if q_init is not None:
-            Pk[0] = q_init
-            if opts.rest_to_rest:
-                Pk[1] = q_init
-        starts.append(np.clip(Pk, model.lower, model.upper))
+        Pk = np.clip(P0 + rng.normal(0.0, 0.15, P0.shape) * (model.upper - model.lower) / 2, model.lower, model.upper)
+        starts.append(_pinned(Pk, q_init, opts.rest_to_rest))
 
     best: tuple[tuple[int, float], dict] | None = None
     iterations = 0
@@ -641,8 +643,7 @@ def _evaluate(model: Model, task: Task, loads: tuple[Load, ...], targets: _Targe
     if opts.objective == "metabolic":
         value = energy.total_J
     else:
-        tmax = np.where(tau >= 0, model.torque_pos, model.torque_neg)
-        value = float(trapezoid_weights(times) @ np.sum((tau / tmax) ** 2, axis=1))
+        value = float(trapezoid_weights(times) @ np.sum((tau / model.torque_limit(tau)) ** 2, axis=1))
     return {
         "P": P, "q": q, "qd": qd, "qdd": qdd, "tau": tau, "energy": energy, "hand": hand, "achieved": achieved,
         "objective_value": value, "violated": violated,

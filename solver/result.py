@@ -98,8 +98,7 @@ class Result:
               hand_path: np.ndarray, target_times: np.ndarray, target_points: np.ndarray,
               target_tolerances: np.ndarray, target_is_waypoint: np.ndarray, achieved: np.ndarray,
               violations: dict, violated: list[str], solver: dict, initial_guess: dict) -> Result:
-        tmax = np.where(tau >= 0, model.torque_pos, model.torque_neg)
-        ratio = np.abs(tau) / tmax
+        ratio = np.abs(tau) / model.torque_limit(tau)
         data = {
             "schema": RESULT_SCHEMA,
             "task_name": task.name,
