@@ -25,7 +25,7 @@ t0 = time.perf_counter()
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):   # as python -m solver does (solver/__main__.py)
     os.environ.setdefault(var, "1")
 sys.path.insert(0, sys.argv[1])
-from solver.predict import predict
+from solver.predictor import predict
 from solver.task import Task
 d = json.load(open(sys.argv[2]))
 d["options"].update(json.loads(sys.argv[3]))

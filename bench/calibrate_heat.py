@@ -17,7 +17,7 @@ sys.path.insert(0, str(ROOT))
 
 from solver import DEFAULT_RIG  # noqa: E402
 from solver.model import parse_model  # noqa: E402
-from solver.predict import predict  # noqa: E402
+from solver.predictor import predict  # noqa: E402
 from solver.task import Task  # noqa: E402
 
 

@@ -25,13 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .bind import UnreachableError, bind
 from .dynamics import Load, inverse_dynamics
-from .ergonomics import Assessment, ErgonomicsError, assess_result, report
+from .ergonomics import ErgonomicsError, Motion, assess, report
 from .kinematics import end_effector_position
 from .model import Model, RigError, load_model
-from .predict import PredictionCancelled, UnreachableError, check_reach, predict, prepare
+from .predictor import PredictionCancelled, Predictor
 from .result import Result, ResultError
-from .task import Task, TaskError
+from .task import AssessmentSettings, Task, TaskError
 
 EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -125,7 +126,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
     result = None
     try:
-        result = predict(task, model, progress=progress, warm_start=warm)
+        result = Predictor(model).predict(task, progress=progress, warm_start=warm)
     except PredictionCancelled:
         pass
     except UnreachableError as e:
@@ -144,10 +145,6 @@ def cmd_predict(args: argparse.Namespace) -> int:
         violated = result.data["constraints"]["violated"]
         detail = "; ".join(violated) if violated else f"IPOPT ended with {result.solver['status']}"
         return _error("failed", f"the solve failed: {detail}; no result written", EXIT_FAILED, quiet)
-    try:
-        result.data["ergonomics"] = assess_result(result.data, model)
-    except ErgonomicsError as e:
-        return _error("invalid_task", f"assessment: {e}", EXIT_INVALID, quiet)
     if args.output:
         result.to_file(args.output)
     if args.csv:
@@ -162,12 +159,11 @@ def cmd_predict(args: argparse.Namespace) -> int:
 def cmd_validate(args: argparse.Namespace) -> int:
     try:
         task, model = _load(args.task)
-        targets = prepare(task, model)
-        check_reach(model, targets)
-    except (TaskError, RigError) as e:
-        return _error("invalid_task", str(e), EXIT_INVALID, True)
+        bind(task, model)
     except UnreachableError as e:
         return _error("unreachable", str(e), EXIT_INVALID, True)
+    except (TaskError, RigError) as e:
+        return _error("invalid_task", str(e), EXIT_INVALID, True)
     print(f"{args.task}: valid task {task.name!r}: {len(task.waypoints)} waypoints"
           f"{', a path' if task.path else ''}, {len(task.loads)} loads, {len(task.times)} samples over "
           f"{task.duration:g} s, every target reachable by model {model.name}")
@@ -175,17 +171,19 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_assess(args: argparse.Namespace) -> int:
+    """Assess a result file again, optionally another way of working; the rig is found and checked by content."""
     try:
         result = Result.from_file(args.result)
-        model = load_model(Task.from_dict(result.data["task"]).rig_path())
-        base = result.data["task"].get("assessment") or {}
+        model = result.load_model(args.rig, near=Path(args.result).resolve().parent)
+        task = Task.from_dict(result.data["task"])
         over = {k: v for k, v in (("cycles_per_minute", args.cycles_per_minute), ("shift_hours", args.shift_hours),
                                   ("neck_score", args.neck), ("legs_score", args.legs)) if v is not None}
         if args.static:
             over["static"] = True
-        settings = Assessment.from_dict({**base, **over})
-        block = assess_result(result.data, model, settings)
-    except (ResultError, TaskError, RigError, ErgonomicsError) as e:
+        settings = AssessmentSettings.from_dict({**task.assessment.to_dict(), **over}, task.duration)
+        bound = bind(task, model, check_reach=False)
+        block = assess(Motion(model, result.times, result.q, result.tau, bound.loads), settings)
+    except (ResultError, TaskError, RigError, ErgonomicsError, ValueError) as e:
         return _error("invalid_input", str(e), EXIT_INVALID, True)
     if args.json:
         print(json.dumps(block))
@@ -216,7 +214,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m solver", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n".join(__doc__.splitlines()[2:]))
-    parser.add_argument("--rig", help="rig file for summary and dh (default: rigs/santos21.toml)")
+    parser.add_argument("--rig", help="rig file for summary and dh (default: rigs/santos21.toml); for assess, the "
+                                      "rig of the result (default: the one it records, checked by its sha256)")
     sub = parser.add_subparsers(dest="command")
     p = sub.add_parser("predict", help="predict a motion")
     p.add_argument("task", help="task file (santos-task/1 JSON)")

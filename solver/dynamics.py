@@ -18,12 +18,13 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .kinematics import as_joint_array, cached, dh_transform, frames_sx
+from .cache import cached
+from .kinematics import as_joint_array, dh_transform, forward_kinematics, frames_sx
 from .model import Model
 
 __all__ = [
     "Load", "LOAD_PARAMS", "inverse_dynamics", "inverse_dynamics_sx", "inverse_dynamics_function",
-    "load_structure", "load_parameters", "as_states", "mass_matrix", "gravity_torque", "kinetic_energy",
+    "load_structure", "load_parameters", "load_wrenches", "as_states", "mass_matrix", "gravity_torque", "kinetic_energy",
     "potential_energy",
 ]
 
@@ -94,6 +95,27 @@ def load_parameters(loads: Sequence[Load]) -> np.ndarray:
     return np.column_stack(cols) if cols else np.zeros((LOAD_PARAMS, 0))
 
 
+def load_wrenches(model: Model, loads: Sequence[Load], q: Any) -> tuple[np.ndarray, np.ndarray]:
+    """What each load applies to the body, in the root frame, at postures q (samples, n): forces (samples, loads, 3)
+    in N, a held mass counting as its weight (mass x gravity), and moments (samples, loads, 3) in N m. Forces and
+    moments given in a link's frame turn with that link."""
+    q2, _ = as_joint_array(model, q)
+    load_structure(model, loads)
+    S, K = q2.shape[0], len(loads)
+    forces, moments = np.zeros((S, K, 3)), np.zeros((S, K, 3))
+    frames = forward_kinematics(model, q2).reshape(S, model.n_dof + 1, 4, 4) if any(
+        l.frame == "link" for l in loads) else None
+    for k, load in enumerate(loads):
+        F, M = np.asarray(load.force), np.asarray(load.moment)
+        if load.frame == "link":
+            R = frames[:, load.link, :3, :3]
+            forces[:, k], moments[:, k] = R @ F, R @ M
+        else:
+            forces[:, k], moments[:, k] = F, M
+        forces[:, k] += load.mass * model.gravity
+    return forces, moments
+
+
 def inverse_dynamics_sx(model: Model, q: Any, qd: Any, qdd: Any, structure: Sequence[tuple[int, str]] = (),
                         params: Any = None, stiffness: Any = 1.0, gravity: bool = True) -> Any:
     """Symbolic joint torques (n x 1) by recursive Newton-Euler in link frames.
@@ -158,7 +180,7 @@ def inverse_dynamics_function(model: Model, structure: tuple[tuple[int, str], ..
         tau = inverse_dynamics_sx(model, q, qd, qdd, structure, P, s)
         return ca.Function("inverse_dynamics", [q, qd, qdd, P, s], [tau],
                            ["q", "qd", "qdd", "loads", "stiffness"], ["tau"])
-    return cached(model, ("rnea", structure), build)
+    return cached(model.fingerprint, ("rnea", structure), build)
 
 
 def as_states(model: Model, q: Any, qd: Any, qdd: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
@@ -192,7 +214,7 @@ def _mass_matrix_function(model: Model) -> ca.Function:
         q, qdd = ca.SX.sym("q", n), ca.SX.sym("qdd", n)
         tau = inverse_dynamics_sx(model, q, ca.SX.zeros(n), qdd, stiffness=0.0, gravity=False)
         return ca.Function("mass_matrix", [q], [ca.jacobian(tau, qdd)], ["q"], ["M"])
-    return cached(model, "mass_matrix", build)
+    return cached(model.fingerprint, "mass_matrix", build)
 
 
 def mass_matrix(model: Model, q: Any) -> np.ndarray:
@@ -232,7 +254,7 @@ def _energy_function(model: Model) -> ca.Function:
             w = ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
             kinetic += 0.5 * link.mass * ca.dot(v, v) + 0.5 * ca.dot(w, ca.DM(link.inertia) @ w)
         return ca.Function("energy", [q, qd], [kinetic, potential], ["q", "qd"], ["kinetic", "potential"])
-    return cached(model, "energy", build)
+    return cached(model.fingerprint, "energy", build)
 
 
 def kinetic_energy(model: Model, q: Any, qd: Any) -> np.ndarray | float:

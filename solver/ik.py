@@ -14,7 +14,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .dynamics import LOAD_PARAMS, inverse_dynamics_sx
-from .kinematics import cached, end_effector_position, frames_sx, jacobian
+from .cache import SolverPool, cached
+from .kinematics import end_effector_position, frames_sx, jacobian
 from .model import Model
 
 __all__ = ["closest_reach", "posture_for", "holding_posture"]
@@ -72,7 +73,7 @@ ELASTIC_PRICE = 100.0     # objective units per unit of normalised torque overlo
 OVERLOAD = 1e-6           # normalised overload above which a posture cannot hold the loads
 
 
-def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elastic: bool) -> ca.Function:
+def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elastic: bool) -> SolverPool:
     """IPOPT on x = q (hard torque limits) or, elastic, x = [q, s] with the torque limits relaxed by s >= 0
     (fractions of tau_pos, tau_neg) at a price: that problem is always feasible, and an exact penalty: where the
     loads can be held, its solution has s = 0 and is the least-effort posture of the hard problem."""
@@ -94,10 +95,10 @@ def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elasti
             x, f, g = ca.vertcat(q, s), f + ELASTIC_PRICE * ca.sum1(s), ca.vertcat(reach, tau / tpos - s, tau / tneg + s)
         else:
             x, g = q, ca.vertcat(reach, tau)
-        return ca.nlpsol("holding", "ipopt", {"x": x, "p": par, "f": f, "g": g},
-                         {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": HOLD_ITERATIONS,
-                                                         "tol": 1e-6}})
-    return cached(model, ("holding", structure, elastic), build)
+        return SolverPool(lambda: ca.nlpsol(
+            "holding", "ipopt", {"x": x, "p": par, "f": f, "g": g},
+            {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": HOLD_ITERATIONS, "tol": 1e-6}}))
+    return cached(model.fingerprint, ("holding", structure, elastic), build)
 
 
 def holding_posture(model: Model, target: Sequence[float], tolerance: float, structure: tuple[tuple[int, str], ...],
@@ -111,18 +112,19 @@ def holding_posture(model: Model, target: Sequence[float], tolerance: float, str
     n = model.n_dof
     q_ref = model.neutral if q_ref is None else q_ref
     p = np.r_[np.asarray(target, float), 1.0 / tolerance ** 2, np.asarray(load_params).T.ravel(), q_ref]
-    hard = _holding_solver(model, structure, False)
     bounds = {"lbx": model.lower, "ubx": model.upper, "lbg": np.r_[-np.inf, -model.torque_neg],
               "ubg": np.r_[1.0, model.torque_pos]}
     q0 = np.clip(start, model.lower, model.upper)
-    sol = hard(x0=q0, p=p, **bounds)
-    if hard.stats()["success"]:
+    with _holding_solver(model, structure, False).checkout() as hard:
+        sol = hard(x0=q0, p=p, **bounds)
+        held = bool(hard.stats()["success"])
+    if held:
         return np.array(sol["x"]).ravel(), True, True
     # infeasible, slow or stuck: the elastic problem tells whether the loads can be held at all
-    elastic = _holding_solver(model, structure, True)
-    sol = elastic(x0=np.r_[q0, np.zeros(n)], p=p, lbx=np.r_[model.lower, np.zeros(n)],
-                  ubx=np.r_[model.upper, np.full(n, np.inf)], lbg=np.r_[-np.inf, np.full(n, -np.inf), -np.ones(n)],
-                  ubg=np.r_[1.0, np.ones(n), np.full(n, np.inf)])
+    with _holding_solver(model, structure, True).checkout() as elastic:
+        sol = elastic(x0=np.r_[q0, np.zeros(n)], p=p, lbx=np.r_[model.lower, np.zeros(n)],
+                      ubx=np.r_[model.upper, np.full(n, np.inf)],
+                      lbg=np.r_[-np.inf, np.full(n, -np.inf), -np.ones(n)], ubg=np.r_[1.0, np.ones(n), np.full(n, np.inf)])
+        converged = bool(elastic.stats()["success"])
     x = np.array(sol["x"]).ravel()
-    converged = bool(elastic.stats()["success"])
     return x[:n], converged and float(x[n:].max()) <= OVERLOAD, converged

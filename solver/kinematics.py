@@ -6,29 +6,18 @@ the optimiser differentiates. Positions in m, angles in rad, all results in the 
 """
 from __future__ import annotations
 
-import weakref
-from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from .cache import cached
 from .model import Model
 
 __all__ = [
     "dh_transform", "frames_sx", "forward_kinematics", "point_position", "jacobian", "end_effector_position",
-    "as_joint_array", "cached",
+    "as_joint_array", "joint_centres", "link_motions",
 ]
-
-_CACHE: "weakref.WeakKeyDictionary[Model, dict]" = weakref.WeakKeyDictionary()
-
-
-def cached(model: Model, key: Any, build: Callable[[], Any]) -> Any:
-    """The object stored for (model, key), built on first use. Functions live as long as their model."""
-    store = _CACHE.setdefault(model, {})
-    if key not in store:
-        store[key] = build()
-    return store[key]
 
 
 def as_joint_array(model: Model, x: Any, name: str = "q") -> tuple[np.ndarray, bool]:
@@ -77,7 +66,7 @@ def _fk_function(model: Model) -> ca.Function:
     def build() -> ca.Function:
         q = ca.SX.sym("q", model.n_dof)
         return ca.Function("fk", [q], [ca.horzcat(*frames_sx(model, q))], ["q"], ["frames"])
-    return cached(model, "fk", build)
+    return cached(model.fingerprint, "fk", build)
 
 
 def _point_function(model: Model, link: int) -> ca.Function:
@@ -91,7 +80,7 @@ def _point_function(model: Model, link: int) -> ca.Function:
         Jv = ca.jacobian(p, q[:link])
         Jw = ca.horzcat(*[frames[i][:3, 2] for i in range(link)])  # z_{i-1} for joints 1..link
         return ca.Function(f"point_{link}", [q, r], [p, ca.vertcat(Jv, Jw)], ["q", "point"], ["p", "J"])
-    return cached(model, ("point", link), build)
+    return cached(model.fingerprint, ("point", link), build)
 
 
 def _check_link(model: Model, link: Any) -> int:

@@ -21,7 +21,8 @@ import casadi as ca
 import numpy as np
 
 from .dynamics import LOAD_PARAMS, Load, as_states, load_parameters, load_structure
-from .kinematics import cached, frames_sx
+from .cache import cached
+from .kinematics import frames_sx
 from .model import Model
 
 __all__ = ["pseudo_inertia", "lagrange_inverse_dynamics", "lagrange_mass_matrix"]
@@ -82,7 +83,7 @@ def _lagrange_function(model: Model, structure: tuple[tuple[int, str], ...]) -> 
         tau += s * ca.DM(model.stiffness) * (q - ca.DM(model.neutral))
         return ca.Function("lagrange", [q, qd, qdd, P, s], [tau, M], ["q", "qd", "qdd", "loads", "stiffness"],
                            ["tau", "M"])
-    return cached(model, ("lagrange", structure), build)
+    return cached(model.fingerprint, ("lagrange", structure), build)
 
 
 def lagrange_inverse_dynamics(model: Model, q: Any, qd: Any, qdd: Any, loads: Sequence[Load] = (),

@@ -8,7 +8,8 @@ from __future__ import annotations
 import hashlib
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +18,7 @@ import numpy as np
 from .checks import number
 from .rig import RigError, derive_dh, link_inertias
 
-__all__ = ["Joint", "Link", "Model", "RigError", "load_model", "DEFAULT_RIG"]
+__all__ = ["Joint", "Link", "Segment", "Model", "RigError", "load_model", "read_rig", "parse_model", "DEFAULT_RIG"]
 
 DEFAULT_RIG = Path(__file__).resolve().parent.parent / "rigs" / "santos21.toml"
 SCHEMA = "santos-rig/1"
@@ -59,10 +60,26 @@ class Link:
 
 
 @dataclass(frozen=True, eq=False)
-class Model:
-    """A serial chain of revolute joints with standard DH kinematics (paper eq. 2).
+class Segment:
+    """A body segment as the rig file gives it: a rod from `proximal` to `distal` (m, root frame, q = 0) carried by
+    link `link`, with its mass (kg), centre of mass (m, root frame) and transverse and longitudinal radii of
+    gyration (m) about it."""
 
-    Compared by identity: built CasADi functions are cached per Model object.
+    name: str
+    link: int
+    mass: float
+    proximal: np.ndarray
+    distal: np.ndarray
+    com: np.ndarray
+    gyration: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A serial chain of revolute joints with standard DH kinematics (paper eq. 2). Immutable.
+
+    Compared by identity; built CasADi functions are shared between models with the same numbers through
+    `fingerprint` (solver/cache.py), so they never keep a model alive.
     """
 
     name: str
@@ -78,6 +95,23 @@ class Model:
     body_mass: float         # kg, whole body (for the basal metabolic rate)
     stature: float           # m
     heat_scale: float        # W; h_m,i = heat_scale / tau_max,i
+    segments: tuple[Segment, ...] = ()
+    grip_rest: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(3)))   # (3,) m, the grip point in the root frame at q = 0
+
+    @cached_property
+    def fingerprint(self) -> str:
+        """sha256 of every number that shapes the model's functions (DH table, base, gravity, grip, links' mass,
+        COM and inertia, joint limits, springs and strengths, body mass, stature, heat scale): models with equal
+        numbers share their built CasADi functions, whatever their file or name."""
+        h = hashlib.sha256()
+        for a in (self.dh, self.base, self.gravity, self.end_effector,
+                  [self.body_mass, self.stature, self.heat_scale, self.n_dof]):
+            h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+        for link in self.links:
+            h.update(np.r_[link.mass, link.com, link.inertia.ravel()].astype(float).tobytes())
+        for f in ("lower", "upper", "neutral", "stiffness", "torque_pos", "torque_neg"):
+            h.update(self.per_joint(f).tobytes())
+        return h.hexdigest()
 
     @property
     def n_dof(self) -> int:
@@ -186,7 +220,7 @@ def _parse_joint(index: int, t: Any) -> Joint:
     )
 
 
-def _parse_segment(k: int, t: Any, joint_names: list[str]) -> dict:
+def _parse_segment(k: int, t: Any, joint_names: list[str]) -> Segment:
     if not isinstance(t, dict):
         raise RigError(f"segment {k}: must be a table")
     name = _string(t, "name", f"segment {k}")
@@ -201,8 +235,9 @@ def _parse_segment(k: int, t: Any, joint_names: list[str]) -> dict:
     gyration = _vector(t, "gyration", where, size=2)
     if np.any(gyration < 0):
         raise RigError(f"{where}: field 'gyration' must not be negative, got {gyration.tolist()}")
-    return dict(name=name, link=joint_names.index(joint) + 1, mass=_number(t, "mass", where, positive=True),
-                proximal=proximal, distal=distal, com=_vector(t, "com", where), gyration=gyration)
+    return Segment(name=name, link=joint_names.index(joint) + 1, mass=_number(t, "mass", where, positive=True),
+                   proximal=_frozen(proximal), distal=_frozen(distal), com=_frozen(_vector(t, "com", where)),
+                   gyration=_frozen(gyration))
 
 
 def parse_model(doc: dict, path: Path, sha256: str = "") -> Model:
@@ -253,11 +288,14 @@ def parse_model(doc: dict, path: Path, sha256: str = "") -> Model:
         body_mass=_number(m, "body_mass", "[model]", positive=True),
         stature=_number(m, "stature", "[model]", positive=True),
         heat_scale=_number(m, "heat_scale", "[model]", nonneg=True),
+        segments=tuple(segments),
+        grip_rest=_frozen(grip),
     )
 
 
-def load_model(path: str | Path | None = None) -> Model:
-    """Load and validate a rig file (default: rigs/santos21.toml). Raises RigError (a ValueError)."""
+def read_rig(path: str | Path | None = None) -> tuple[dict, Path, str]:
+    """A rig file's parsed TOML document, its path and the sha256 of its bytes (default: rigs/santos21.toml).
+    Raises RigError for a missing, unreadable or malformed file; parse_model validates the content."""
     p = Path(path) if path is not None else DEFAULT_RIG
     try:
         raw = p.read_bytes()
@@ -269,7 +307,13 @@ def load_model(path: str | Path | None = None) -> Model:
         doc = tomllib.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
         raise RigError(f"{p}: not a valid TOML file: {e}") from None
+    return doc, p, hashlib.sha256(raw).hexdigest()
+
+
+def load_model(path: str | Path | None = None) -> Model:
+    """Load and validate a rig file (default: rigs/santos21.toml). Raises RigError (a ValueError)."""
+    doc, p, sha = read_rig(path)
     try:
-        return parse_model(doc, p, hashlib.sha256(raw).hexdigest())
+        return parse_model(doc, p, sha)
     except RigError as e:
         raise RigError(f"{p.name}: {e}") from None

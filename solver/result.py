@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 
-from .energy import Metabolic
 from .fileio import atomic_write_text
 
 __all__ = ["Result", "ResultError", "RESULT_SCHEMA"]
@@ -92,21 +91,29 @@ class Result:
         return float(self.data.get("spline", {}).get("duration", math.nan))
 
     # ---- construction ----------------------------------------------------------------------------------
+    @property
+    def ergonomics(self) -> dict | None:
+        """The ergonomic assessment block (solver/ergonomics), or None for a result predicted without it."""
+        return self.data.get("ergonomics")
+
+    # ---- construction ----------------------------------------------------------------------------------
     @classmethod
-    def build(cls, *, task: Any, model: Any, spline: Any, control_points: np.ndarray, times: np.ndarray,
-              q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray, energy: Metabolic,
-              hand_path: np.ndarray, target_times: np.ndarray, target_points: np.ndarray,
-              target_tolerances: np.ndarray, target_is_waypoint: np.ndarray, achieved: np.ndarray,
-              violations: dict, violated: list[str], solver: dict, initial_guess: dict) -> Result:
+    def build(cls, *, bound: Any, spline: Any, evaluation: Any, solver: dict, initial_guess: dict) -> Result:
+        """The result document of a bound task (bind.BoundTask) and the evaluation of its best motion
+        (ocp.motion.Evaluation)."""
+        task, model, targets, ev = bound.task, bound.model, bound.targets, evaluation
+        times, tau, energy = task.times, ev.tau, ev.energy
         ratio = np.abs(tau) / model.torque_limit(tau)
+        grip = np.asarray(model.end_effector)
         data = {
             "schema": RESULT_SCHEMA,
             "task_name": task.name,
-            "model": {"name": model.name, "rig_file": model.path.name, "sha256": model.sha256,
-                      "n_dof": model.n_dof, "body_mass_kg": model.body_mass},
+            "model": {"name": model.name, "rig_file": str(Path(model.path).resolve()), "sha256": model.sha256,
+                      "fingerprint": model.fingerprint, "n_dof": model.n_dof, "body_mass_kg": model.body_mass,
+                      "stature_m": model.stature},
             "times": _list(times),
             "joint_names": list(model.joint_names),
-            "q": _list(q), "qd": _list(qd), "qdd": _list(qdd), "tau": _list(tau),
+            "q": _list(ev.q), "qd": _list(ev.qd), "qdd": _list(ev.qdd), "tau": _list(tau),
             "metabolic": {
                 "rate": _list(energy.rate), "power": _list(energy.power), "heat": _list(energy.heat),
                 "basal": _list(energy.basal),
@@ -119,19 +126,55 @@ class Result:
             "peak_torque_ratio": _list(ratio.max(axis=0)),
             "peak_torque_time": _list(times[ratio.argmax(axis=0)]),
             "hand": {
-                "times": _list(target_times), "target": _list(target_points), "achieved": _list(achieved),
-                "tolerance": _list(target_tolerances), "is_waypoint": [bool(b) for b in target_is_waypoint],
-                "error": _list(np.linalg.norm(achieved - target_points, axis=1)),
-                "path": _list(hand_path),
+                "times": _list(targets.times), "target": _list(targets.points), "achieved": _list(ev.achieved),
+                "tolerance": _list(targets.tolerances), "is_waypoint": [bool(b) for b in targets.waypoint],
+                "error": _list(np.linalg.norm(ev.achieved - targets.points, axis=1)),
+                "path": _list(ev.hand),
             },
-            "constraints": {"violations": violations, "violated": violated},
+            "loads": [{"link": l.link, "joint": model.joint_names[l.link - 1], "point": list(l.point),
+                       "at_grip": l.link == model.n_dof and bool(np.allclose(l.point, grip)),
+                       "force": list(l.force), "moment": list(l.moment), "mass": l.mass, "frame": l.frame}
+                      for l in bound.loads],
+            "constraints": {"violations": ev.violations, "violated": ev.violated},
             "solver": solver,
             "initial_guess": initial_guess,
             "spline": {"degree": spline.degree, "duration": spline.duration, "n_control": spline.n_control,
-                       "knots": _list(spline.knots), "control_points": _list(control_points)},
+                       "knots": _list(spline.knots), "control_points": _list(ev.P)},
             "task": task.to_dict(),
         }
         return cls(data)
+
+    def load_model(self, rig: str | Path | None = None, near: str | Path | None = None) -> Any:
+        """The model this result was predicted for, checked by content: `rig` if given, else the rig file the
+        result records, else the task's `model` relative to folder `near` (the result file's), else the default
+        rig. Raises ResultError if no candidate has the recorded sha256."""
+        from .model import DEFAULT_RIG, RigError, load_model
+        rec = self.data.get("model", {})
+        want = rec.get("sha256")
+        if rig is not None:
+            candidates = [Path(rig)]
+        else:
+            candidates = [Path(rec["rig_file"])] if rec.get("rig_file") else []
+            task_model = self.data.get("task", {}).get("model")
+            if task_model:
+                p = Path(task_model)
+                candidates.append(p if p.is_absolute() or near is None else Path(near) / p)
+            else:
+                candidates.append(DEFAULT_RIG)
+        tried = []
+        for c in candidates:
+            if not c.exists():
+                tried.append(f"{c} (missing)")
+                continue
+            try:
+                model = load_model(c)
+            except RigError as e:
+                tried.append(f"{c} ({e})")
+                continue
+            if want is None or model.sha256 == want:
+                return model
+            tried.append(f"{c} (sha256 {model.sha256[:12]}, not the recorded {want[:12]}: the rig changed)")
+        raise ResultError(f"the rig this result was predicted for cannot be found; tried {'; '.join(tried)}")
 
     # ---- files -----------------------------------------------------------------------------------------
     def to_json(self) -> str:

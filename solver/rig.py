@@ -8,6 +8,7 @@ and the DH table (theta_offset, d, a, alpha) of paper eq. 2, with theta_i = q_i 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -104,30 +105,30 @@ def derive_dh(centres: Sequence[np.ndarray], axes: Sequence[np.ndarray], base_x:
     return frames, table
 
 
-def link_inertias(frames: Sequence[np.ndarray], segments: Sequence[dict], n: int
+def link_inertias(frames: Sequence[np.ndarray], segments: Sequence[Any], n: int
                   ) -> list[tuple[float, np.ndarray, np.ndarray, tuple[str, ...]]]:
     """Mass, centre of mass and inertia about it, in DH frame i, for links 1..n.
 
-    Each segment is a thin rod (proximal -> distal) with transverse and longitudinal radii of gyration about
+    Each segment (model.Segment: link, mass, proximal, distal, com, gyration) is a thin rod (proximal -> distal) with transverse and longitudinal radii of gyration about
     its centre of mass; a link's segments are summed with the parallel-axis theorem.
     """
     out = []
     for i in range(1, n + 1):
-        segs = [s for s in segments if s["link"] == i]
+        segs = [s for s in segments if s.link == i]
         R, o = frames[i][:3, :3], frames[i][:3, 3]
-        mass = float(sum(s["mass"] for s in segs))
+        mass = float(sum(s.mass for s in segs))
         if mass == 0.0:
             out.append((0.0, np.zeros(3), np.zeros((3, 3)), ()))
             continue
-        com_root = sum(s["mass"] * s["com"] for s in segs) / mass
+        com_root = sum(s.mass * s.com for s in segs) / mass
         inertia_root = np.zeros((3, 3))
         for s in segs:
-            e = _unit(s["distal"] - s["proximal"])
-            kt, kl = s["gyration"]
-            own = s["mass"] * (kt ** 2 * (np.eye(3) - np.outer(e, e)) + kl ** 2 * np.outer(e, e))
-            r = s["com"] - com_root
-            inertia_root += own + s["mass"] * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
+            e = _unit(s.distal - s.proximal)
+            kt, kl = s.gyration
+            own = s.mass * (kt ** 2 * (np.eye(3) - np.outer(e, e)) + kl ** 2 * np.outer(e, e))
+            r = s.com - com_root
+            inertia_root += own + s.mass * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
         com = R.T @ (com_root - o)
         inertia = R.T @ inertia_root @ R
-        out.append((mass, com, 0.5 * (inertia + inertia.T), tuple(s["name"] for s in segs)))
+        out.append((mass, com, 0.5 * (inertia + inertia.T), tuple(s.name for s in segs)))
     return out

@@ -1,5 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Task files (JSON, schema "santos-task/1"): what the hand must do, under which loads, with which options.
+"""Task files (JSON, schema "santos-task/1"): what the hand must do, under which loads, with which options, and
+how the motion is repeated for its ergonomic assessment. The schema only: numpy, no CasADi, no model (bind.py
+checks a task against a model).
 
 Every field, its unit and its frame are documented in docs/formats.md. Positions are in m in the root frame (x
 forward, y up, z right of the waist), times in s, forces in N, moments in N m, masses in kg, angles in rad.
@@ -16,7 +18,7 @@ import numpy as np
 
 from .checks import number
 
-__all__ = ["TaskError", "Waypoint", "Path3", "TaskLoad", "Options", "Task", "SCHEMA"]
+__all__ = ["TaskError", "Waypoint", "Path3", "TaskLoad", "Options", "AssessmentSettings", "Task", "SCHEMA"]
 
 SCHEMA = "santos-task/1"
 OBJECTIVES = ("metabolic", "effort")
@@ -114,6 +116,45 @@ _OPTION_FIELDS = set(Options.__dataclass_fields__)
 
 
 @dataclass(frozen=True)
+class AssessmentSettings:
+    """How the task is done, beyond the motion (the ergonomic assessment's inputs): repetition, shift, and RULA's
+    parts the model lacks."""
+
+    cycles_per_minute: float = 1.0     # the motion is repeated this often (the rest of each cycle is rest)
+    shift_hours: float = 8.0
+    neck_score: int = 1                # the model has no neck: RULA neck score assumed (1 = 0-10 deg flexion)
+    legs_score: int = 1                # the model has no legs: 1 = standing balanced, supported
+    static: bool = False               # the posture is held > 1 min (RULA muscle use)
+
+    @classmethod
+    def from_dict(cls, d: Any, duration: float | None = None) -> AssessmentSettings:
+        """Validate an "assessment" object (None: the defaults); with the motion's `duration` (s), also check that a
+        cycle leaves time for the motion. Raises TaskError naming the field."""
+        if d is None:
+            d = {}
+        d = _obj(d, "assessment", set(cls.__dataclass_fields__))
+        cpm = _num(d.get("cycles_per_minute", 1.0), "assessment.cycles_per_minute", positive=True)
+        hours = _num(d.get("shift_hours", 8.0), "assessment.shift_hours", positive=True)
+        if hours > 24:
+            raise TaskError(f"assessment.shift_hours must be in (0, 24], got {hours:g}")
+        neck, legs = d.get("neck_score", 1), d.get("legs_score", 1)
+        if isinstance(neck, bool) or neck not in range(1, 7):
+            raise TaskError(f"assessment.neck_score must be an integer 1..6, got {json.dumps(neck)}")
+        if isinstance(legs, bool) or legs not in (1, 2):
+            raise TaskError(f"assessment.legs_score must be 1 or 2, got {json.dumps(legs)}")
+        static = d.get("static", False)
+        if not isinstance(static, bool):
+            raise TaskError("assessment.static must be true or false")
+        if duration is not None and 60.0 / cpm < duration - 1e-9:
+            raise TaskError(f"assessment.cycles_per_minute: {cpm:g} cycles per minute leave {60.0 / cpm:g} s per "
+                            f"cycle, less than the motion takes ({duration:g} s)")
+        return cls(cycles_per_minute=cpm, shift_hours=hours, neck_score=int(neck), legs_score=int(legs), static=static)
+
+    def to_dict(self) -> dict:
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+
+@dataclass(frozen=True)
 class Task:
     """A motion to predict. Build with Task.from_dict / Task.from_file; `source` is the file it came from."""
 
@@ -125,7 +166,7 @@ class Task:
     loads: tuple[TaskLoad, ...] = ()
     initial_posture: tuple[float, ...] | dict[str, float] | None = None
     options: Options = field(default_factory=Options)
-    assessment: dict | None = None    # how the task is done (repetition, shift): solver/ergonomics.py Assessment
+    assessment: AssessmentSettings = field(default_factory=AssessmentSettings)
     model: str | None = None
     description: str = ""
     source: Path | None = None
@@ -167,7 +208,8 @@ class Task:
 
     @classmethod
     def from_dict(cls, d: Any, source: Path | None = None) -> Task:
-        """Validate a task document (the parsed JSON) and build a Task."""
+        """Validate a task document (the parsed JSON) and build a Task. `source`: the file it came from, against
+        whose folder a relative `model` path is resolved."""
         top = {"schema", "name", "description", "model", "duration", "time_step", "waypoints", "path", "loads",
                "initial_posture", "options", "assessment"}
         d = _obj(d, "task", top, {"schema", "duration", "waypoints"})
@@ -182,110 +224,12 @@ class Task:
         model = d.get("model")
         if model is not None and (not isinstance(model, str) or not model):
             raise TaskError("field 'model' must be a rig file path or null")
-        duration = _num(d["duration"], "field 'duration'", positive=True)
-        dt = _num(d.get("time_step", 0.04), "field 'time_step'", positive=True)
-        steps = duration / dt
-        if abs(steps - round(steps)) > 1e-6 or round(steps) < 2:
-            raise TaskError(f"field 'duration' ({duration:g} s) must be a whole number (at least 2) of "
-                            f"'time_step' ({dt:g} s)")
-        if round(steps) > 2000:
-            raise TaskError(f"field 'time_step' gives {round(steps) + 1} samples; at most 2001 are supported")
-
-        wps_raw = d["waypoints"]
-        if not isinstance(wps_raw, list) or not wps_raw:
-            raise TaskError("field 'waypoints' must be a non-empty list of {time, position}")
-        wps = []
-        for i, w in enumerate(wps_raw):
-            where = f"waypoints[{i}]"
-            w = _obj(w, where, {"time", "position", "tolerance"}, {"time", "position"})
-            t = _num(w["time"], f"{where}.time", nonneg=True)
-            if t > duration + 1e-9:
-                raise TaskError(f"{where}.time ({t:g} s) is after the end of the task ({duration:g} s)")
-            tol = _num(w["tolerance"], f"{where}.tolerance", positive=True) if "tolerance" in w else None
-            wps.append(Waypoint(min(t, duration), _vec3(w["position"], f"{where}.position"), tol))
-        for i in range(1, len(wps)):
-            if wps[i].time <= wps[i - 1].time:
-                raise TaskError(f"waypoints[{i}].time must be later than waypoints[{i - 1}].time")
-
-        path = None
-        if d.get("path") is not None:
-            pr = _obj(d["path"], "path", {"times", "points", "tolerance"}, {"times", "points"})
-            if not isinstance(pr["times"], list) or not isinstance(pr["points"], list) or len(pr["times"]) < 2:
-                raise TaskError("path: 'times' and 'points' must be lists of at least 2 entries")
-            if len(pr["times"]) != len(pr["points"]):
-                raise TaskError(f"path: {len(pr['times'])} times but {len(pr['points'])} points")
-            times = tuple(_num(t, f"path.times[{i}]", nonneg=True) for i, t in enumerate(pr["times"]))
-            if any(b <= a for a, b in zip(times, times[1:])):
-                raise TaskError("path.times must increase")
-            if times[-1] > duration + 1e-9:
-                raise TaskError(f"path.times ends at {times[-1]:g} s, after the end of the task ({duration:g} s)")
-            points = tuple(_vec3(p, f"path.points[{i}]") for i, p in enumerate(pr["points"]))
-            tol = _num(pr["tolerance"], "path.tolerance", positive=True) if "tolerance" in pr else None
-            path = Path3(times, points, tol)
-
-        loads_raw = d.get("loads", [])
-        if not isinstance(loads_raw, list):
-            raise TaskError("field 'loads' must be a list")
-        loads = []
-        for i, l in enumerate(loads_raw):
-            where = f"loads[{i}]"
-            l = _obj(l, where, {"link", "point", "force", "moment", "mass", "frame"})
-            link = l.get("link", 21)
-            if isinstance(link, bool) or not isinstance(link, (int, str)) or (isinstance(link, int) and link < 1):
-                raise TaskError(f"{where}.link must be a link number from 1 or a joint name, got {json.dumps(link)}")
-            point = l.get("point", "grip")
-            if point != "grip":
-                point = _vec3(point, f"{where}.point")
-            frame = l.get("frame", "world")
-            if frame not in ("world", "link"):
-                raise TaskError(f"{where}.frame must be \"world\" or \"link\", got {json.dumps(frame)}")
-            loads.append(TaskLoad(
-                link=link, point=point,
-                force=_vec3(l.get("force", [0, 0, 0]), f"{where}.force"),
-                moment=_vec3(l.get("moment", [0, 0, 0]), f"{where}.moment"),
-                mass=_num(l.get("mass", 0.0), f"{where}.mass", nonneg=True), frame=frame))
-
-        posture = d.get("initial_posture")
-        if posture is not None:
-            if isinstance(posture, list):
-                posture = tuple(_num(v, f"initial_posture[{i}]") for i, v in enumerate(posture))
-            elif isinstance(posture, dict):
-                posture = {str(k): _num(v, f"initial_posture.{k}") for k, v in posture.items()}
-            else:
-                raise TaskError("field 'initial_posture' must be a list of joint angles (rad) or an object "
-                                "joint name -> angle (rad)")
-
-        o = _obj(d.get("options", {}), "options", _OPTION_FIELDS)
-        objective = o.get("objective", "metabolic")
-        if objective not in OBJECTIVES:
-            raise TaskError(f"options.objective must be one of {', '.join(OBJECTIVES)}, got {json.dumps(objective)}")
-        hessian = o.get("hessian", "exact")
-        if hessian not in HESSIANS:
-            raise TaskError(f"options.hessian must be one of {', '.join(HESSIANS)}, got {json.dumps(hessian)}")
-        rest = o.get("rest_to_rest", True)
-        if not isinstance(rest, bool):
-            raise TaskError("options.rest_to_rest must be true or false")
-        options = Options(
-            objective=objective,
-            control_points=_int(o.get("control_points", 8), "options.control_points", 4),
-            tolerance=_num(o.get("tolerance", 0.001), "options.tolerance", positive=True),
-            rest_to_rest=rest,
-            multistart=_int(o.get("multistart", 1), "options.multistart", 1),
-            max_iterations=_int(o.get("max_iterations", 1000), "options.max_iterations", 1),
-            hessian=hessian,
-            seed=_int(o.get("seed", 0), "options.seed", 0),
-            coarse_samples=_int(o.get("coarse_samples", 11), "options.coarse_samples", 0),
-        )
-        assessment = d.get("assessment")
-        if assessment is not None:
-            from .ergonomics import Assessment, ErgonomicsError
-            try:
-                assessment = Assessment.from_dict(assessment).to_dict()
-            except (ErgonomicsError, TypeError) as e:
-                raise TaskError(str(e)) from None
-        return cls(name=name, duration=duration, time_step=dt, waypoints=tuple(wps), path=path, loads=tuple(loads),
-                   initial_posture=posture, options=options, model=model, description=description, source=source,
-                   assessment=assessment)
+        duration, dt = _timing(d)
+        return cls(name=name, duration=duration, time_step=dt, waypoints=_waypoints(d["waypoints"], duration),
+                   path=_path(d.get("path"), duration), loads=_loads(d.get("loads", [])),
+                   initial_posture=_posture(d.get("initial_posture")), options=_options(d.get("options", {})),
+                   assessment=AssessmentSettings.from_dict(d.get("assessment"), duration), model=model,
+                   description=description, source=source)
 
     def to_dict(self) -> dict:
         """The task as a JSON-ready document (the form from_dict reads)."""
@@ -307,6 +251,116 @@ class Task:
             p = self.initial_posture
             d["initial_posture"] = dict(p) if isinstance(p, dict) else list(p)
         d["options"] = dict(self.options.__dict__)
-        if self.assessment is not None:
-            d["assessment"] = dict(self.assessment)
+        d["assessment"] = self.assessment.to_dict()
         return d
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The parts of a task document
+# ---------------------------------------------------------------------------------------------------------
+
+def _timing(d: dict) -> tuple[float, float]:
+    duration = _num(d["duration"], "field 'duration'", positive=True)
+    dt = _num(d.get("time_step", 0.04), "field 'time_step'", positive=True)
+    steps = duration / dt
+    if abs(steps - round(steps)) > 1e-6 or round(steps) < 2:
+        raise TaskError(f"field 'duration' ({duration:g} s) must be a whole number (at least 2) of "
+                        f"'time_step' ({dt:g} s)")
+    if round(steps) > 2000:
+        raise TaskError(f"field 'time_step' gives {round(steps) + 1} samples; at most 2001 are supported")
+    return duration, dt
+
+
+def _waypoints(raw: Any, duration: float) -> tuple[Waypoint, ...]:
+    if not isinstance(raw, list) or not raw:
+        raise TaskError("field 'waypoints' must be a non-empty list of {time, position}")
+    wps = []
+    for i, w in enumerate(raw):
+        where = f"waypoints[{i}]"
+        w = _obj(w, where, {"time", "position", "tolerance"}, {"time", "position"})
+        t = _num(w["time"], f"{where}.time", nonneg=True)
+        if t > duration + 1e-9:
+            raise TaskError(f"{where}.time ({t:g} s) is after the end of the task ({duration:g} s)")
+        tol = _num(w["tolerance"], f"{where}.tolerance", positive=True) if "tolerance" in w else None
+        wps.append(Waypoint(min(t, duration), _vec3(w["position"], f"{where}.position"), tol))
+    for i in range(1, len(wps)):
+        if wps[i].time <= wps[i - 1].time:
+            raise TaskError(f"waypoints[{i}].time must be later than waypoints[{i - 1}].time")
+    return tuple(wps)
+
+
+def _path(raw: Any, duration: float) -> Path3 | None:
+    if raw is None:
+        return None
+    pr = _obj(raw, "path", {"times", "points", "tolerance"}, {"times", "points"})
+    if not isinstance(pr["times"], list) or not isinstance(pr["points"], list) or len(pr["times"]) < 2:
+        raise TaskError("path: 'times' and 'points' must be lists of at least 2 entries")
+    if len(pr["times"]) != len(pr["points"]):
+        raise TaskError(f"path: {len(pr['times'])} times but {len(pr['points'])} points")
+    times = tuple(_num(t, f"path.times[{i}]", nonneg=True) for i, t in enumerate(pr["times"]))
+    if any(b <= a for a, b in zip(times, times[1:])):
+        raise TaskError("path.times must increase")
+    if times[-1] > duration + 1e-9:
+        raise TaskError(f"path.times ends at {times[-1]:g} s, after the end of the task ({duration:g} s)")
+    points = tuple(_vec3(p, f"path.points[{i}]") for i, p in enumerate(pr["points"]))
+    tol = _num(pr["tolerance"], "path.tolerance", positive=True) if "tolerance" in pr else None
+    return Path3(times, points, tol)
+
+
+def _loads(raw: Any) -> tuple[TaskLoad, ...]:
+    if not isinstance(raw, list):
+        raise TaskError("field 'loads' must be a list")
+    loads = []
+    for i, l in enumerate(raw):
+        where = f"loads[{i}]"
+        l = _obj(l, where, {"link", "point", "force", "moment", "mass", "frame"})
+        link = l.get("link", 21)
+        if isinstance(link, bool) or not isinstance(link, (int, str)) or (isinstance(link, int) and link < 1):
+            raise TaskError(f"{where}.link must be a link number from 1 or a joint name, got {json.dumps(link)}")
+        point = l.get("point", "grip")
+        if point != "grip":
+            point = _vec3(point, f"{where}.point")
+        frame = l.get("frame", "world")
+        if frame not in ("world", "link"):
+            raise TaskError(f"{where}.frame must be \"world\" or \"link\", got {json.dumps(frame)}")
+        loads.append(TaskLoad(
+            link=link, point=point,
+            force=_vec3(l.get("force", [0, 0, 0]), f"{where}.force"),
+            moment=_vec3(l.get("moment", [0, 0, 0]), f"{where}.moment"),
+            mass=_num(l.get("mass", 0.0), f"{where}.mass", nonneg=True), frame=frame))
+    return tuple(loads)
+
+
+def _posture(raw: Any) -> tuple[float, ...] | dict[str, float] | None:
+    if raw is None:
+        return None
+    if isinstance(raw, list):
+        return tuple(_num(v, f"initial_posture[{i}]") for i, v in enumerate(raw))
+    if isinstance(raw, dict):
+        return {str(k): _num(v, f"initial_posture.{k}") for k, v in raw.items()}
+    raise TaskError("field 'initial_posture' must be a list of joint angles (rad) or an object "
+                    "joint name -> angle (rad)")
+
+
+def _options(raw: Any) -> Options:
+    o = _obj(raw, "options", _OPTION_FIELDS)
+    objective = o.get("objective", "metabolic")
+    if objective not in OBJECTIVES:
+        raise TaskError(f"options.objective must be one of {', '.join(OBJECTIVES)}, got {json.dumps(objective)}")
+    hessian = o.get("hessian", "exact")
+    if hessian not in HESSIANS:
+        raise TaskError(f"options.hessian must be one of {', '.join(HESSIANS)}, got {json.dumps(hessian)}")
+    rest = o.get("rest_to_rest", True)
+    if not isinstance(rest, bool):
+        raise TaskError("options.rest_to_rest must be true or false")
+    return Options(
+        objective=objective,
+        control_points=_int(o.get("control_points", 8), "options.control_points", 4),
+        tolerance=_num(o.get("tolerance", 0.001), "options.tolerance", positive=True),
+        rest_to_rest=rest,
+        multistart=_int(o.get("multistart", 1), "options.multistart", 1),
+        max_iterations=_int(o.get("max_iterations", 1000), "options.max_iterations", 1),
+        hessian=hessian,
+        seed=_int(o.get("seed", 0), "options.seed", 0),
+        coarse_samples=_int(o.get("coarse_samples", 11), "options.coarse_samples", 0),
+    )

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from solver import ergonomics as ergo
-from solver.ergonomics import (Assessment, ErgonomicsError, frey_law_endurance_s, percent_capable, potvin_mae,
+from solver.task import AssessmentSettings, TaskError
+from solver.ergonomics import (ErgonomicsError, frey_law_endurance_s, percent_capable, potvin_mae,
                                rohmert_endurance_min, rula_action_level, rula_force_score, rula_grand_score,
                                rula_lower_arm_score, rula_table_a, rula_table_b, rula_table_c, rula_trunk_score,
                                rula_upper_arm_score, rula_wrist_score, strength_band, three_compartment)
@@ -226,11 +227,14 @@ def test_three_compartment_model_conserves_units_and_fatigues_under_load():
 
 
 def test_assessment_settings_are_validated():
-    assert Assessment.from_dict({"cycles_per_minute": 4}).cycles_per_minute == 4
+    assert AssessmentSettings.from_dict({"cycles_per_minute": 4}).cycles_per_minute == 4
     for bad, words in (({"cycles_per_minute": 0}, "cycles_per_minute"), ({"neck_score": 9}, "neck_score"),
-                       ({"speed": 1}, "unknown field 'speed'")):
-        with pytest.raises(ErgonomicsError, match=words):
-            Assessment.from_dict(bad)
+                       ({"speed": 1}, "unknown field 'speed'"), ({"static": 1}, "static"),
+                       ({"shift_hours": 30}, "shift_hours")):
+        with pytest.raises(TaskError, match=words):
+            AssessmentSettings.from_dict(bad)
+    with pytest.raises(TaskError, match=r"40 cycles per minute leave 1\.5 s per cycle, less than the motion takes"):
+        AssessmentSettings.from_dict({"cycles_per_minute": 40}, duration=2.0)
 
 
 # ---- along the paper's motions ----------------------------------------------------------------------------

@@ -13,7 +13,9 @@ import pytest
 from solver import Load, end_effector_position, inverse_dynamics
 from solver.bspline import BSpline
 from solver.energy import basal_rate, heat_coefficients, trapezoid_weights
-from solver.predict import PredictionCancelled, UnreachableError, _problem, _Spec, predict
+from solver.bind import UnreachableError, bind
+from solver.ocp.nlp import ProblemSpec, nlp_for
+from solver.predictor import PredictionCancelled, predict
 from solver.result import Result
 from solver.task import Task
 
@@ -44,21 +46,12 @@ def small_task(**changes) -> dict:
     return d
 
 
-def task_loads(model, task: Task) -> list[Load]:
-    out = []
-    for l in task.loads:
-        point = tuple(model.end_effector) if l.point == "grip" else l.point
-        link = l.link if isinstance(l.link, int) else model.joint_index(l.link)
-        out.append(Load(link, point, l.force, l.moment, l.mass, l.frame))
-    return out
-
-
 def assert_constraints_hold(model, task: Task, r: Result) -> None:
     """Every constraint, recomputed from the result's arrays with the model's own functions."""
     q, qd, qdd, tau = r.q, r.qd, r.qdd, r.tau
     assert np.allclose(r.times, task.times)
     assert np.all(q >= model.lower - 1e-6) and np.all(q <= model.upper + 1e-6)
-    assert np.allclose(tau, inverse_dynamics(model, q, qd, qdd, task_loads(model, task)), atol=1e-8)
+    assert np.allclose(tau, inverse_dynamics(model, q, qd, qdd, bind(task, model, check_reach=False).loads), atol=1e-8)
     assert np.all(tau <= model.torque_pos + 1e-4) and np.all(-tau <= model.torque_neg + 1e-4)
     if task.options.rest_to_rest:
         assert np.abs(qd[0]).max() < 1e-6 and np.abs(qd[-1]).max() < 1e-6
@@ -175,9 +168,9 @@ def test_result_file_round_trip_and_csv(results, tmp_path):
 def test_custom_derivatives_match_casadi_autodiff(model, rng):
     """The assembled per-sample Jacobian and Hessian equal CasADi's derivatives of the same NLP."""
     for objective in ("metabolic", "effort"):
-        spec = _Spec(5, 1.0, 6, (0.0, 1.0), ((21, "world"), (18, "link")), objective, True, "exact", 10)
-        prob = _problem(model, spec)
-        X, P = ca.MX.sym("x", prob.nx), ca.MX.sym("p", prob.np_)
+        spec = ProblemSpec(5, 1.0, 6, (0.0, 1.0), ((21, "world"), (18, "link")), objective, True, "exact", 10)
+        prob = nlp_for(model, spec)
+        X, P = ca.MX.sym("x", prob.nx), ca.MX.sym("p", prob.n_params)
         g, f = prob.g_fun(X, P), prob.f_fun(X, P)
         lam_f, lam_g = ca.MX.sym("lf"), ca.MX.sym("lg", g.shape[0])
         auto_J = ca.Function("J", [X, P], [ca.jacobian(g, X)])

@@ -1,0 +1,166 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Binding a task to a model: the one place a task's loads, targets and start posture become solver inputs.
+
+bind(task, model) -> BoundTask checks the task against the model (link numbers and joint names of the loads, the
+grip point, the start posture's joints and limits, and that every hand target is within reach) and resolves:
+- loads: solver Loads (dynamics.py), link numbers 1..n and points in that link's DH frame;
+- targets: the hand's targets in time order (waypoints and samples of the path), m in the root frame;
+- q_init: the fixed start posture (rad) or None;
+- reach: a posture reaching each target (the reach check's), used by the start guess.
+Prediction, the ergonomic assessment, the command line and the add-on's batch all use it. Errors: TaskError
+naming the field, UnreachableError with the distance.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .dynamics import Load, load_parameters
+from .kinematics import end_effector_position
+from .model import Model, load_model
+from .task import Task, TaskError
+
+__all__ = ["BoundTask", "Targets", "UnreachableError", "bind", "solver_loads", "initial_posture", "targets_of",
+           "reach_postures"]
+
+
+class UnreachableError(TaskError):
+    """A hand target that the arm and spine cannot reach within the joint limits (an invalid task for this model)."""
+
+
+@dataclass(frozen=True)
+class Targets:
+    """The hand's targets in time order: times (s), points (m, root frame), tolerances (m), labels for messages,
+    and whether each is a waypoint (True) or a sample of the path (False)."""
+
+    times: np.ndarray
+    points: np.ndarray
+    tolerances: np.ndarray
+    labels: tuple[str, ...]
+    waypoint: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class BoundTask:
+    """A task checked against a model, in the model's terms (see the module docstring)."""
+
+    task: Task
+    model: Model
+    loads: tuple[Load, ...]
+    targets: Targets
+    q_init: np.ndarray | None
+    reach: tuple[np.ndarray, ...] | None      # None when bound with check_reach=False
+
+    @property
+    def structure(self) -> tuple[tuple[int, str], ...]:
+        """What shapes the symbolic graph of the loads: (link, frame) per load."""
+        return tuple((l.link, l.frame) for l in self.loads)
+
+    @cached_property
+    def load_parameters(self) -> np.ndarray:
+        """The loads' numbers, (10, loads) (dynamics.load_parameters)."""
+        return load_parameters(self.loads)
+
+
+def bind(task: Task, model: Model | None = None, *, check_reach: bool = True) -> BoundTask:
+    """Check `task` against `model` (default: the task's rig, else rigs/santos21.toml) and resolve it."""
+    if model is None:
+        model = load_model(task.rig_path())
+    loads = solver_loads(model, task)
+    q_init = initial_posture(model, task)
+    targets = targets_of(task)
+    if q_init is not None:
+        grip0 = end_effector_position(model, q_init)
+        for t, p, tol, label in zip(targets.times, targets.points, targets.tolerances, targets.labels):
+            if t < 1e-9 and np.linalg.norm(grip0 - p) > tol:
+                raise TaskError(f"initial_posture puts the grip {np.linalg.norm(grip0 - p):.3f} m from {label}")
+    reach = tuple(reach_postures(model, targets)) if check_reach else None
+    return BoundTask(task=task, model=model, loads=loads, targets=targets, q_init=q_init, reach=reach)
+
+
+def solver_loads(model: Model, task: Task) -> tuple[Load, ...]:
+    """The task's loads as solver Loads: joint names to link numbers, "grip" to the model's grip point."""
+    out = []
+    for i, l in enumerate(task.loads):
+        if isinstance(l.link, str):
+            try:
+                link = model.joint_index(l.link)
+            except KeyError as e:
+                raise TaskError(f"loads[{i}].link: {e.args[0]}") from None
+        else:
+            link = l.link
+            if link > model.n_dof:
+                raise TaskError(f"loads[{i}].link: link {link} does not exist; the model has links 1..{model.n_dof}")
+        if l.point == "grip":
+            if link != model.n_dof:
+                raise TaskError(f"loads[{i}].point \"grip\" is only on the hand (link {model.n_dof})")
+            point = tuple(model.end_effector)
+        else:
+            point = l.point
+        out.append(Load(link=link, point=point, force=l.force, moment=l.moment, mass=l.mass, frame=l.frame))
+    return tuple(out)
+
+
+def initial_posture(model: Model, task: Task) -> np.ndarray | None:
+    """The task's fixed start posture (n,) in rad, checked against the model's joints and limits, or None."""
+    p = task.initial_posture
+    if p is None:
+        return None
+    if isinstance(p, dict):
+        unknown = sorted(set(p) - set(model.joint_names))
+        if unknown:
+            raise TaskError(f"initial_posture: unknown joint {unknown[0]!r}")
+        missing = [n for n in model.joint_names if n not in p]
+        if missing:
+            raise TaskError(f"initial_posture: missing joint {missing[0]!r} (give all {model.n_dof})")
+        q = np.array([p[n] for n in model.joint_names])
+    else:
+        if len(p) != model.n_dof:
+            raise TaskError(f"initial_posture must list {model.n_dof} angles (rad), got {len(p)}")
+        q = np.array(p, float)
+    for j, v in zip(model.joints, q):
+        if not j.lower - 1e-9 <= v <= j.upper + 1e-9:
+            raise TaskError(f"initial_posture.{j.name} = {math.degrees(v):.1f} deg is outside the joint's limits "
+                            f"({math.degrees(j.lower):.0f}..{math.degrees(j.upper):.0f} deg)")
+    return np.clip(q, model.lower, model.upper)
+
+
+def targets_of(task: Task) -> Targets:
+    """The waypoints and, at every output sample within the path's times (and not already a waypoint's time), the
+    path's point: in time order, each with its tolerance (the task's tolerance where none is given)."""
+    tol = task.options.tolerance
+    times, points, tols, labels, wp = [], [], [], [], []
+    for i, w in enumerate(task.waypoints):
+        times.append(w.time); points.append(w.position); tols.append(w.tolerance or tol)
+        labels.append(f"waypoint {i} (t = {w.time:g} s)"); wp.append(True)
+    if task.path is not None:
+        grid = task.times
+        inside = grid[(grid >= task.path.times[0] - 1e-9) & (grid <= task.path.times[-1] + 1e-9)]
+        taken = set(np.round(times, 9))
+        inside = np.array([t for t in inside if round(t, 9) not in taken])
+        for t, p in zip(inside, task.path.at(inside)):
+            times.append(float(t)); points.append(tuple(p)); tols.append(task.path.tolerance or tol)
+            labels.append(f"path at t = {t:g} s"); wp.append(False)
+    order = np.argsort(times, kind="stable")
+    return Targets(np.asarray(times)[order], np.asarray(points, float)[order], np.asarray(tols)[order],
+                   tuple(labels[i] for i in order), np.asarray(wp)[order])
+
+
+def reach_postures(model: Model, targets: Targets) -> list[np.ndarray]:
+    """Postures reaching each target; raises UnreachableError with the distance for the first one out of reach."""
+    from .ik import closest_reach          # scipy.optimize: only where a reach is checked
+    postures = []
+    start: list[np.ndarray] = []
+    for label, p, tol in zip(targets.labels, targets.points, targets.tolerances):
+        dist, q = closest_reach(model, p, start)
+        if dist > tol:
+            raise UnreachableError(
+                f"{label}: target ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of reach by {dist - tol:.3f} m "
+                f"(the closest the grip gets within the joint limits is {dist:.3f} m away)")
+        postures.append(q)
+        start = [q]
+    return postures
+

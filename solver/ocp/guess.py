@@ -1,0 +1,103 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Start guesses for the prediction: control points of B-spline joint profiles (rad), from least-effort holding
+postures along the hand's targets (a cold start) or from a previous result (a warm start)."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..bind import BoundTask
+from ..bspline import BSpline
+from ..ik import holding_posture, posture_for
+from ..result import Result
+from ..task import TaskError
+
+__all__ = ["GUESS_ANCHORS", "cold_start", "warm_start_points", "pinned", "perturbed_starts"]
+
+GUESS_ANCHORS = 6      # start-guess postures per task duration between consecutive hand targets
+
+
+def _stations(bound: BoundTask) -> list[tuple[float, np.ndarray, float, np.ndarray, bool]]:
+    """(time, hand position, tolerance, IK start, exact?) at each hand target and at points on the straight line
+    between consecutive targets (GUESS_ANCHORS per task duration)."""
+    targets, reach, duration = bound.targets, bound.reach, bound.task.duration
+    stations = []
+    for i, (t, p, tol, q_reach) in enumerate(zip(targets.times, targets.points, targets.tolerances, reach)):
+        stations.append((t, p, tol, q_reach, True))
+        if i + 1 < len(targets.times):
+            t1, p1, q1 = targets.times[i + 1], targets.points[i + 1], reach[i + 1]
+            k = int(round((t1 - t) / (duration / GUESS_ANCHORS)))
+            for j in range(1, k):
+                s = j / k
+                stations.append((t + s * (t1 - t), p + s * (p1 - p), 0.01, q_reach + s * (q1 - q_reach), False))
+    return stations
+
+
+def cold_start(bound: BoundTask, spline: BSpline) -> np.ndarray:
+    """Control points of the start: postures that hold the loads with the least static effort, at each hand
+    target and at points on the straight line between consecutive targets, joined in time by the spline, which
+    passes exactly through the targets' postures. A fixed initial posture is kept."""
+    model, task, q_init = bound.model, bound.task, bound.q_init
+    anchors: list[tuple[float, np.ndarray, bool]] = []
+    for t, p, tol, q_reach, exact in _stations(bound):
+        if q_init is not None and t < 1e-9:
+            anchors.append((0.0, q_init, True))
+            continue
+        q, _, converged = holding_posture(model, p, tol, bound.structure, bound.load_parameters,
+                                          anchors[-1][1] if anchors else q_reach)
+        anchors.append((float(t), q if converged else posture_for(model, p, q_reach), exact))
+    if q_init is not None and anchors[0][0] > 1e-9:
+        anchors.insert(0, (0.0, q_init, True))
+    times = task.times
+    at = np.array([a[0] for a in anchors])
+    aq = np.array([a[1] for a in anchors])
+    qs = np.column_stack([np.interp(times, at, aq[:, j]) for j in range(model.n_dof)])
+    exact = np.array([a[2] for a in anchors])
+    ex_t, ex_q = at[exact], aq[exact]
+    if task.options.rest_to_rest:          # rest-tied end control points: the spline's end values are P0, P(n-1)
+        keep = (ex_t > 1e-9) & (ex_t < task.duration - 1e-9)
+        P = spline.fit(times, qs, rest=True, exact_t=np.r_[0.0, ex_t[keep], task.duration],
+                       exact_values=np.vstack([qs[0], ex_q[keep], qs[-1]]))
+    else:
+        P = spline.fit(times, qs, exact_t=ex_t, exact_values=ex_q)
+    return pinned(P, q_init, task.options.rest_to_rest)
+
+
+def pinned(P: np.ndarray, q_init: np.ndarray | None, rest: bool) -> np.ndarray:
+    """Control points P with the rest ties (first two and last two equal) and a fixed start posture applied."""
+    P = P.copy()
+    if rest:
+        P[1], P[-2] = P[0], P[-1]
+    if q_init is not None:
+        P[0] = q_init
+        if rest:
+            P[1] = q_init
+    return P
+
+
+def perturbed_starts(bound: BoundTask, P0: np.ndarray) -> list[np.ndarray]:
+    """P0 and options.multistart - 1 random perturbations of it (seeded by options.seed), within the joint limits."""
+    model, opts = bound.model, bound.task.options
+    starts = [P0]
+    rng = np.random.default_rng(opts.seed)
+    for _ in range(opts.multistart - 1):
+        Pk = np.clip(P0 + rng.normal(0.0, 0.15, P0.shape) * (model.upper - model.lower) / 2, model.lower, model.upper)
+        starts.append(pinned(Pk, bound.q_init, opts.rest_to_rest))
+    return starts
+
+
+def warm_start_points(warm_start: Any, spline: BSpline, times: np.ndarray, n_dof: int, rest: bool) -> np.ndarray:
+    """Control points to start from: a previous Result's (refitted if its spline differs) or given ones."""
+    if isinstance(warm_start, Result):
+        cp = warm_start.control_points
+        if cp is not None and cp.shape == (spline.n_control, n_dof) \
+                and abs(warm_start.spline_duration - spline.duration) < 1e-12:
+            return cp.copy()
+        scaled = warm_start.times * (spline.duration / warm_start.times[-1])
+        qs = np.column_stack([np.interp(times, scaled, col) for col in warm_start.q.T])
+        return spline.fit(times, qs, rest=rest)
+    P = np.asarray(warm_start, float)
+    if P.shape != (spline.n_control, n_dof):
+        raise TaskError(f"warm_start must be a Result or control points of shape ({spline.n_control}, {n_dof})")
+    return P

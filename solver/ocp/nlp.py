@@ -1,0 +1,309 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The prediction's NLP for IPOPT: B-spline control points and split variables, exact derivatives assembled from
+per-sample kernels (kernels.py) through constant sparse maps.
+
+Decision vector x = [vec(P); Y], P the control points (n_control x n, column-major: joint j's control points
+contiguous) and Y the split variables stacked per sample. For the metabolic objective each sample has
+y = [t+, t-, p+, p-] (4n, all >= 0) with the rows  tau(w) - (t+ - t-) = 0  and  (t+ - t-) qd - (p+ - p-) = 0: an
+exact split of |tau| and |tau qd| (the objective prices every part positively, so at the optimum one of each pair
+is zero), under which the energy (paper eq. 36) is linear and the torque limits are the bounds t+ <= tau_pos,
+t- <= tau_neg. The effort objective has no y; its rows are tau(w) itself, bounded by the torque limits.
+
+Constraint rows g, in order: the per-sample rows (m per sample), the hand targets (d <= 1, d the squared distance
+over the squared tolerance), the joint limits at every sample, the rest ties (P0 = P1, P(n-2) = P(n-1)).
+
+An NLP holds no Model (only the numbers it needs) and no per-solve state: solves in several threads at once each
+use their own IPOPT instance (a SolverPool) and report to their own handler (a thread-local), so built NLPs are
+shared through solver/cache.py.
+"""
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sps
+
+from ..bspline import BSpline
+from ..cache import SolverPool, cached
+from ..dynamics import LOAD_PARAMS
+from ..energy import heat_coefficients, trapezoid_weights
+from ..model import Model
+from .kernels import sample_kernels
+
+__all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS"]
+
+CP_MARGIN = 0.5         # rad: control points may lie this far outside the joint limits (samples may not)
+THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)))
+
+# (iteration, objective, infeasibility()) -> False to stop; set per solve, per thread. The infeasibility (the
+# largest bound or constraint violation) is computed only when called.
+Report = Callable[[int, float, Callable[[], float]], bool]
+
+
+@dataclass(frozen=True)
+class ProblemSpec:
+    """Everything that shapes the NLP graph; values (targets, loads, tolerances, bounds) are inputs."""
+
+    n_control: int
+    duration: float
+    n_samples: int
+    target_times: tuple[float, ...]
+    structure: tuple[tuple[int, str], ...]
+    objective: str
+    rest: bool
+    hessian: str
+    max_iterations: int
+    warm: bool = False       # started from a previous optimum: a small barrier keeps IPOPT close to it
+
+
+def nlp_for(model: Model, spec: ProblemSpec) -> NLP:
+    """The NLP of `spec` for `model`, built once per model content and spec."""
+    return cached(model.fingerprint, ("nlp", spec), lambda: NLP(model, spec))
+
+
+def _dm(a: sps.spmatrix | np.ndarray) -> ca.DM:
+    """A sparse CasADi DM from a scipy sparse (or dense) matrix."""
+    m = sps.csc_matrix(a)
+    m.eliminate_zeros()
+    m.sort_indices()
+    sp = ca.Sparsity(m.shape[0], m.shape[1], m.indptr.tolist(), m.indices.tolist())
+    return ca.DM(sp, m.data.tolist())
+
+
+def _blockdiag(M: ca.MX, width: int) -> ca.MX:
+    """Block diagonal of the horizontally stacked equal-width blocks of M."""
+    return ca.diagcat(*ca.horzsplit(M, width))
+
+
+class _SolveState:
+    """One solve's progress: its report function and IPOPT iteration count."""
+
+    def __init__(self, report: Report | None) -> None:
+        self.report, self.iteration, self.stopped = report, 0, False
+
+
+_active = threading.local()          # .state: the _SolveState of the solve running in this thread
+
+
+class NLP:
+    """One NLP structure (ProblemSpec) for one model's numbers: kernels, derivative functions, the IPOPT solver."""
+
+    def __init__(self, model: Model, spec: ProblemSpec) -> None:
+        self.spec = spec
+        n, N, ncp = model.n_dof, spec.n_samples, spec.n_control
+        self.metabolic = spec.objective == "metabolic"
+        self.lower, self.upper = model.lower, model.upper
+        self.torque_pos, self.torque_neg = model.torque_pos, model.torque_neg
+        self.spline = BSpline(spec.duration, ncp)
+        self.times = np.linspace(0.0, spec.duration, N)
+        self.weights = trapezoid_weights(self.times)
+        self.n, self.N, self.ncp = n, N, ncp
+        self.nt, self.nl = len(spec.target_times), len(spec.structure)
+        self.ny = 4 * n if self.metabolic else 0            # split variables per sample
+        self.m = 2 * n if self.metabolic else n             # per-sample constraint rows
+        self.nP = n * ncp
+        self.nx = self.nP + self.ny * N
+        self.n_params = LOAD_PARAMS * self.nl + 4 * self.nt
+        self.kernels = sample_kernels(model, spec.structure, spec.objective)
+        self.nw = self.kernels.node_jac.size1_in(0)
+        self._linear_maps()
+        self._functions(heat_coefficients(model))
+        self.solvers = SolverPool(self._make_solver)
+
+    def _make_solver(self) -> tuple[ca.Function, _IterationCallback]:
+        """An IPOPT instance with its own iteration callback (both kept alive together)."""
+        callback = _IterationCallback(self.nx, self.g_fun.size1_out(0), self.n_params)
+        solver = ca.nlpsol("santos", "ipopt", {"x": self._X, "p": self._p, "f": self._f, "g": self._g},
+                           self._options(callback))
+        return solver, callback
+
+    # ---- construction ----------------------------------------------------------------------------------
+    def _linear_maps(self) -> None:
+        """Constant sparse maps from x: every sample's w (sample_map), q at every sample (q_map), q at the target
+        times (target_q_map), the rest ties (rest_map)."""
+        n, N, ncp, ny, nx, spec = self.n, self.N, self.ncp, self.ny, self.nx, self.spec
+        B = [self.spline.basis(self.times, k) for k in range(3)]
+        eye = sps.identity(n, format="csr")
+        rows = []
+        for i in range(N):
+            for k in range(3):
+                rows.append(sps.hstack([sps.kron(eye, sps.csr_matrix(B[k][i:i + 1])), sps.csr_matrix((n, ny * N))]))
+            if ny:
+                rows.append(sps.csr_matrix((np.ones(ny), (np.arange(ny), self.nP + i * ny + np.arange(ny))),
+                                           shape=(ny, nx)))
+        self.sample_map = sps.vstack(rows).tocsc()                            # all w stacked: (nw N) x nx
+        self.q_map = sps.vstack(rows[0::(4 if ny else 3)]).tocsc()            # q at every sample: (n N) x nx
+        Bt = self.spline.basis(np.asarray(spec.target_times), 0) if self.nt else np.zeros((0, ncp))
+        self.target_q_map = (sps.vstack([sps.hstack([sps.kron(eye, sps.csr_matrix(Bt[j:j + 1])),
+                                                     sps.csr_matrix((n, ny * N))]) for j in range(self.nt)]).tocsc()
+                             if self.nt else sps.csc_matrix((0, nx)))
+        rest = []
+        if spec.rest:
+            for j in range(n):
+                for a, b in ((0, 1), (ncp - 2, ncp - 1)):
+                    row = np.zeros(nx)
+                    row[j * ncp + a], row[j * ncp + b] = -1.0, 1.0
+                    rest.append(row)
+        self.rest_map = sps.csc_matrix(np.array(rest).reshape(-1, nx))
+
+    def _functions(self, heat: tuple[np.ndarray, np.ndarray]) -> None:
+        """The NLP in MX: g, f and their exact derivatives from the mapped kernels."""
+        k, n, N, nt, nw, m = self.kernels, self.n, self.N, self.nt, self.nw, self.m
+        par = ("thread", THREADS) if THREADS > 1 else ()       # per-sample kernels run on all cores
+        sample_map, target_q_map = _dm(self.sample_map), _dm(self.target_q_map)
+        q_map, rest_map = _dm(self.q_map), _dm(self.rest_map)
+        X = ca.MX.sym("x", self.nx)
+        p = ca.MX.sym("p", self.n_params)
+        loads = ca.reshape(p[:LOAD_PARAMS * self.nl], LOAD_PARAMS, self.nl)
+        targets = ca.reshape(p[LOAD_PARAMS * self.nl:], 4, nt)       # per target: point (3), 1 / tolerance^2
+        w = ca.reshape(sample_map @ X, nw, N)
+        q_targets = ca.reshape(target_q_map @ X, n, nt)
+        dist = k.hand_jac.map(nt)(q_targets, targets)[0] if nt else ca.MX(1, 0)
+        g = ca.vertcat(ca.vec(k.node_val.map(N, *par)(w, loads)), dist.T, q_map @ X, rest_map @ X)
+        rows, rows_jac = k.node_jac.map(N, *par)(w, loads)
+        dist_j, dist_grad = k.hand_jac.map(nt)(q_targets, targets) if nt else (ca.MX(1, 0), ca.MX(1, 0))
+        g_with_jac = ca.vertcat(ca.vec(rows), dist_j.T, q_map @ X, rest_map @ X)
+        jac = ca.vertcat(_blockdiag(rows_jac, nw) @ sample_map,
+                         _blockdiag(dist_grad, n) @ target_q_map if nt else ca.MX(0, self.nx), q_map, rest_map)
+        if self.metabolic:
+            price = np.r_[*heat, np.ones(2 * n)]                  # W per unit of t+, t-, p+, p-
+            cost = np.r_[np.zeros(self.nP), np.kron(self.weights, price)]
+            f = ca.dot(ca.DM(cost), X)
+            grad = ca.DM(cost)
+        else:
+            effort, effort_grad = k.node_obj.map(N, *par)(w, loads)
+            f = ca.dot(ca.DM(self.weights), effort.T)
+            grad = sample_map.T @ ca.vec(effort_grad @ ca.diag(ca.DM(self.weights)))
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+        mu = ca.reshape(lam_g[:m * N], m, N)
+        sample_hessians = k.node_hess.map(N, *par)(w, loads, mu, lam_f * ca.DM(self.weights).T)
+        H = sample_map.T @ _blockdiag(sample_hessians, nw) @ sample_map
+        if nt:
+            target_hessians = k.hand_hess.map(nt)(q_targets, targets, lam_g[m * N:m * N + nt].T)
+            H = H + target_q_map.T @ _blockdiag(target_hessians, n) @ target_q_map
+        self._X, self._p, self._f, self._g = X, p, f, g
+        self.g_fun = ca.Function("g", [X, p], [g])
+        self.f_fun = ca.Function("f", [X, p], [f])
+        self.grad_f_fun = ca.Function("grad_f", [X, p], [f, grad])
+        self.jac_g_fun = ca.Function("jac_g", [X, p], [g_with_jac, jac])
+        self.hess_fun = ca.Function("hess_lag", [X, p, lam_f, lam_g], [ca.triu(H)])
+
+    def _options(self, callback: ca.Callback) -> dict[str, Any]:
+        spec = self.spec
+        opts: dict[str, Any] = {
+            "grad_f": self.grad_f_fun,
+            "jac_g": self.jac_g_fun,
+            "print_time": False,
+            "iteration_callback": callback,
+            "ipopt": {
+                "print_level": 0, "sb": "yes", "tol": 1e-6, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-4,
+                "acceptable_constr_viol_tol": 1e-5, "mu_strategy": "monotone", "mu_init": 0.01,
+                "hessian_approximation": spec.hessian, "max_iter": spec.max_iterations,
+            },
+        }
+        if spec.warm:
+            opts["ipopt"].update(mu_init=1e-6, bound_push=1e-9, bound_frac=1e-9)
+        if spec.hessian == "exact":
+            opts["hess_lag"] = self.hess_fun
+        return opts
+
+    # ---- solving ---------------------------------------------------------------------------------------
+    def bounds(self, q_init: np.ndarray | None) -> dict[str, np.ndarray]:
+        """lbx, ubx, lbg, ubg: joint limits (control points with CP_MARGIN, samples exact), torque limits, hand
+        targets, rest ties, and a fixed start posture."""
+        n, ncp, N = self.n, self.ncp, self.N
+        lo_P = np.repeat(self.lower - CP_MARGIN, ncp)
+        hi_P = np.repeat(self.upper + CP_MARGIN, ncp)
+        if q_init is not None:
+            lo_P[::ncp] = hi_P[::ncp] = q_init
+        if self.ny:
+            lo_Y = np.zeros(self.ny * N)
+            hi_Y = np.tile(np.r_[self.torque_pos, self.torque_neg, np.full(2 * n, np.inf)], N)
+            lbg_rows = ubg_rows = np.zeros(self.m * N)
+        else:
+            lo_Y = hi_Y = np.zeros(0)
+            lbg_rows, ubg_rows = np.tile(-self.torque_neg, N), np.tile(self.torque_pos, N)
+        n_rest = self.rest_map.shape[0]
+        return {"lbx": np.r_[lo_P, lo_Y], "ubx": np.r_[hi_P, hi_Y],
+                "lbg": np.r_[lbg_rows, np.full(self.nt, -np.inf), np.tile(self.lower, N), np.zeros(n_rest)],
+                "ubg": np.r_[ubg_rows, np.ones(self.nt), np.tile(self.upper, N), np.zeros(n_rest)]}
+
+    def solve(self, P0: np.ndarray, params: np.ndarray, load_p: np.ndarray, q_init: np.ndarray | None,
+              report: Report | None) -> tuple[np.ndarray, dict, bool]:
+        """Run IPOPT from control points P0 with parameters `params` (loads, then per target point and
+        1 / tolerance^2). Returns (control points, IPOPT stats, stopped on request). Thread-safe."""
+        b = self.bounds(q_init)
+        lbx, ubx, lbg, ubg = b["lbx"], b["ubx"], b["lbg"], b["ubg"]
+        x0 = np.clip(self.lifted(P0, load_p), lbx, ubx)
+
+        def on_iteration(it: int, f: float, x: np.ndarray, g: np.ndarray) -> bool:
+            def infeasibility() -> float:
+                return float(np.max(np.r_[0.0, lbg - g, g - ubg, lbx - x, x - ubx]))
+            return report(it, f, infeasibility) is not False
+
+        state = _SolveState(on_iteration if report is not None else None)
+        outer, _active.state = getattr(_active, "state", None), state
+        try:
+            with self.solvers.checkout() as (solver, _):
+                sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                stats = dict(solver.stats())
+        finally:
+            _active.state = outer
+        return self.split(np.array(sol["x"]).ravel()), stats, state.stopped
+
+    def split(self, x: np.ndarray) -> np.ndarray:
+        """Control points (n_control, n) from a decision vector."""
+        return np.asarray(x[:self.nP]).reshape(self.n, self.ncp).T
+
+    def lifted(self, P: np.ndarray, loads: np.ndarray) -> np.ndarray:
+        """The decision vector for control points P, with the split variables set tight (vec of 4n x N)."""
+        if not self.ny:
+            return P.T.ravel()
+        n, N = self.n, self.N
+        x = np.r_[P.T.ravel(), np.zeros(self.ny * N)]
+        Z = (self.sample_map @ x).reshape(N, 3 * n + self.ny).T
+        tau = np.array(self.kernels.tau.map(N)(Z, loads))
+        power = tau * Z[n:2 * n]
+        Y = np.vstack([np.maximum(tau, 0), np.maximum(-tau, 0), np.maximum(power, 0), np.maximum(-power, 0)])
+        return np.r_[P.T.ravel(), Y.T.ravel()]
+
+
+class _IterationCallback(ca.Callback):
+    """Reports IPOPT's iterations to the report of the solve running in this thread; False stops that solve."""
+
+    def __init__(self, nx: int, ng: int, n_params: int) -> None:
+        ca.Callback.__init__(self)
+        self.sizes = {"f": 1, "x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "p": n_params, "lam_p": n_params}
+        self.names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
+        self.construct("santos_progress", {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.sizes[ca.nlpsol_out(i)], 1)
+
+    def eval(self, arg: list) -> list:
+        state: _SolveState | None = getattr(_active, "state", None)
+        if state is None or state.report is None:
+            return [0]
+        state.iteration += 1
+        x, f, g = (np.array(arg[self.names.index(k)]).ravel() for k in ("x", "f", "g"))
+        if not state.report(state.iteration, float(f[0]), x, g):
+            state.stopped = True
+            return [1]
+        return [0]

@@ -1,0 +1,181 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Energy-minimising motion prediction (paper §6): B-spline joint profiles optimised with CasADi and IPOPT.
+
+Unknowns are the control points of clamped cubic B-splines (bspline.py), so q, qd and qdd at every output sample
+are linear in them. The total metabolic energy (eq. 36) is minimised exactly under joint limits, torque limits,
+the grip at each waypoint and along an optional path, rest at both ends and an optional fixed start posture
+(ocp/nlp.py). A cold solve starts from least-effort holding postures (ocp/guess.py) on a coarse grid, then refines
+on the output grid; a warm solve polishes a previous result.
+
+A Predictor holds a model and the state of its own solve (its progress handler, its cancel request); the built
+NLPs are shared by content through solver/cache.py, so a second task of the same shape starts solving at once
+and several Predictors can solve in several threads.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .bind import BoundTask, UnreachableError, bind
+from .bspline import BSpline
+from .ergonomics import Motion, assess
+from .model import Model, load_model
+from .ocp.guess import cold_start, perturbed_starts, warm_start_points
+from .ocp.motion import Evaluation, evaluate
+from .ocp.nlp import NLP, ProblemSpec, nlp_for
+from .result import Result
+from .task import Task
+
+__all__ = ["Predictor", "predict", "PredictionError", "PredictionCancelled", "UnreachableError", "Progress"]
+
+Progress = Callable[[dict], Any]
+
+
+class PredictionError(RuntimeError):
+    """A task that cannot be solved as posed."""
+
+
+class PredictionCancelled(PredictionError):
+    """The solve was stopped: the progress handler returned False, or Predictor.cancel() was called."""
+
+
+class Predictor:
+    """Predicts motions for one model, one solve at a time; several Predictors may solve in several threads.
+
+    model: default the task's rig (or rigs/santos21.toml), loaded per task. The Predictor owns its solve's state:
+    progress events go only to the handler given to its predict(), and cancel() stops only its own solve.
+    """
+
+    def __init__(self, model: Model | None = None) -> None:
+        self.model = model
+        self._cancel = threading.Event()
+        self._lock = threading.Lock()
+
+    def cancel(self) -> None:
+        """Stop the running solve at its next IPOPT iteration (callable from any thread); predict() then raises
+        PredictionCancelled."""
+        self._cancel.set()
+
+    def predict(self, task: Task | BoundTask, progress: Progress | None = None, warm_start: Any = None,
+                assessment: bool = True) -> Result:
+        """Predict the motion of `task` (or of a task already bound to this Predictor's model).
+
+        progress: called with a dict per IPOPT iteration ({"event": "iteration", "start", "phase", "iteration",
+        "objective", "infeasibility"}); returning False stops the solve (PredictionCancelled). warm_start: a
+        previous Result (or control points) to start from. assessment: add the ergonomics block (default).
+        Raises TaskError (invalid task), UnreachableError; a solve that does not converge returns a Result with
+        success False and the violated constraints listed.
+        """
+        if not self._lock.acquire(blocking=False):
+            raise PredictionError("this Predictor is already solving; use one Predictor per thread")
+        try:
+            self._cancel.clear()
+            return self._predict(task, progress, warm_start, assessment)
+        finally:
+            self._lock.release()
+
+    # -----------------------------------------------------------------------------------------------------
+    def _predict(self, task: Task | BoundTask, progress: Progress | None, warm_start: Any,
+                 assessment: bool) -> Result:
+        t_start = time.perf_counter()
+        bound = task if isinstance(task, BoundTask) else bind(task, self.model)
+        if bound.reach is None:
+            bound = bind(bound.task, bound.model)
+        task, model, opts = bound.task, bound.model, bound.task.options
+        spline = BSpline(task.duration, opts.control_points)
+        times = task.times
+
+        t_build = time.perf_counter()
+        problems = self._problems(bound, warm_start is not None)
+        build_s = time.perf_counter() - t_build
+        params = np.r_[bound.load_parameters.T.ravel(),
+                       np.column_stack([bound.targets.points, 1.0 / bound.targets.tolerances ** 2]).ravel()]
+
+        if warm_start is not None:
+            P0 = warm_start_points(warm_start, spline, times, model.n_dof, opts.rest_to_rest)
+        else:
+            P0 = cold_start(bound, spline)
+        guess = evaluate(bound, spline, P0)
+        starts = perturbed_starts(bound, P0)
+
+        best: tuple[tuple[int, float], Evaluation] | None = None
+        iterations = 0
+        for k, Pk in enumerate(starts):
+            ev, used = self._solve_from(bound, spline, problems, k, Pk, params, progress)
+            iterations += used
+            score = (0 if ev.solver["converged"] and not ev.violated else 1, ev.objective_value)
+            if best is None or score < best[0]:
+                best = (score, ev)
+        assert best is not None
+        ev = best[1]
+        success = ev.solver["converged"] and not ev.violated
+        result = Result.build(
+            bound=bound, spline=spline, evaluation=ev,
+            solver={"status": ev.solver["status"], "success": success, "converged": ev.solver["converged"],
+                    "iterations": iterations, "iterations_best_start": ev.solver["iterations"],
+                    "starts": len(starts), "coarse_samples": problems["coarse"].N if problems["coarse"] else 0,
+                    "best_start": ev.solver["start"], "wall_time_s": time.perf_counter() - t_start,
+                    "build_time_s": build_s, "objective": opts.objective, "objective_value": ev.objective_value,
+                    "hessian": opts.hessian, "control_points": opts.control_points},
+            initial_guess={"total_J": guess.energy.total_J, "objective_value": guess.objective_value,
+                           "feasible": not guess.violated, "violated": guess.violated},
+        )
+        if assessment:
+            result.data["ergonomics"] = assess(Motion(model, times, result.q, result.tau, bound.loads),
+                                               task.assessment)
+        return result
+
+    def _problems(self, bound: BoundTask, warm: bool) -> dict[str, NLP | None]:
+        """The NLPs a solve needs: the warm polish (full grid, small barrier) for a warm start; the coarse and full
+        grids for a cold start and for every multistart beyond the first."""
+        opts, task, model = bound.task.options, bound.task, bound.model
+        n_samples = len(task.times)
+        target_times = tuple(float(t) for t in bound.targets.times)
+
+        def spec(n: int, warm_phase: bool = False) -> ProblemSpec:
+            return ProblemSpec(opts.control_points, task.duration, n, target_times, bound.structure, opts.objective,
+                               opts.rest_to_rest, opts.hessian, opts.max_iterations, warm_phase)
+
+        coarse_n = opts.coarse_samples if 3 <= opts.coarse_samples < n_samples else 0
+        cold = not warm or opts.multistart > 1
+        return {"warm": nlp_for(model, spec(n_samples, True)) if warm else None,
+                "full": nlp_for(model, spec(n_samples)) if cold else None,
+                "coarse": nlp_for(model, spec(coarse_n)) if coarse_n and cold else None}
+
+    def _solve_from(self, bound: BoundTask, spline: BSpline, problems: dict[str, NLP | None], k: int,
+                    P: np.ndarray, params: np.ndarray, progress: Progress | None) -> tuple[Evaluation, int]:
+        """Start k: a warm start polishes on the full grid only; a cold one solves the coarse grid, then the full."""
+        phases = (("full", problems["warm"]),) if k == 0 and problems["warm"] is not None else (
+            ("coarse", problems["coarse"]), ("full", problems["full"]))
+        phase_iterations: dict[str, int] = {}
+        stats: dict = {}
+        for phase, nlp in phases:
+            if nlp is None:
+                continue
+
+            def report(it: int, f: float, infeasibility: Callable[[], float], _phase: str = phase) -> bool:
+                if progress is not None and progress({"event": "iteration", "start": k, "phase": _phase,
+                                                      "iteration": it, "objective": f,
+                                                      "infeasibility": infeasibility()}) is False:
+                    return False
+                return not self._cancel.is_set()
+
+            P, stats, stopped = nlp.solve(P, params, bound.load_parameters, bound.q_init, report)
+            phase_iterations[phase] = int(stats.get("iter_count", 0))
+            if stopped or self._cancel.is_set():
+                raise PredictionCancelled("the solve was stopped on request")
+        ev = evaluate(bound, spline, P)
+        status = str(stats.get("return_status", "unknown"))
+        ev.solver = {"status": status, "start": k, "iterations": phase_iterations,
+                     "converged": bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"}
+        return ev, sum(phase_iterations.values())
+
+
+def predict(task: Task, model: Model | None = None, progress: Progress | None = None,
+            warm_start: Any = None, assessment: bool = True) -> Result:
+    """Predict the motion of `task` with a new Predictor (see Predictor.predict); model: default the task's rig."""
+    return Predictor(model).predict(task, progress=progress, warm_start=warm_start, assessment=assessment)
