@@ -1,10 +1,12 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Benchmark: solve the paper's four examples, each in a fresh Python process (cold start included).
 
-Prints per example: wall time of predict() (building the CasADi functions and IPOPT included), the whole process
-(imports too), IPOPT iterations, time per iteration, energy against the paper; then the median. With --hessian it
-also compares IPOPT's exact Hessian with its limited-memory (L-BFGS) approximation on the 1 kg curl.
-Usage: python bench/bench_examples.py [--hessian] [--repeat N]
+Prints per example: wall time of predict() (building the CasADi functions and IPOPT included; since the solver
+became a library, the ergonomic assessment too), the whole process (imports too), IPOPT iterations, time per
+iteration, energy against the paper; then the median. With --hessian it also compares IPOPT's exact Hessian with
+its limited-memory (L-BFGS) approximation on the 1 kg curl. With --compare TREE it times another checkout of the
+project (an older commit, `git worktree add`) in turn with this one, run by run, and prints both.
+Usage: python bench/bench_examples.py [--hessian] [--repeat N] [--compare TREE]
 Not a test: it prints figures; docs/performance.md records them.
 """
 from __future__ import annotations
@@ -25,7 +27,10 @@ t0 = time.perf_counter()
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):   # as python -m solver does (solver/__main__.py)
     os.environ.setdefault(var, "1")
 sys.path.insert(0, sys.argv[1])
-from solver.predictor import predict
+try:
+    from solver.predictor import predict
+except ImportError:                                        # a checkout from before solver/predictor.py
+    from solver.predict import predict
 from solver.task import Task
 d = json.load(open(sys.argv[2]))
 d["options"].update(json.loads(sys.argv[3]))
@@ -39,29 +44,41 @@ print(json.dumps({"predict_s": t2 - t1, "process_s": t2 - t0, "iterations": r.so
 """
 
 
-def run(name: str, options: dict) -> dict:
-    out = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), str(ROOT / "solver" / "examples" / f"{name}.json"),
+def run(name: str, options: dict, tree: Path = ROOT) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, str(tree), str(tree / "solver" / "examples" / f"{name}.json"),
                           json.dumps(options)], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _row(label: str, name: str, runs: list[dict]) -> float:
+    r = sorted(runs, key=lambda x: x["predict_s"])[len(runs) // 2]
+    phases = "+".join(f"{v}" for v in r["phases"].values()) + f" ({'+'.join(r['phases'])})"
+    print(f"{label:<24} {r['predict_s']:>9.2f} {r['process_s']:>9.2f} {r['build_s']:>7.2f} {phases:>18} "
+          f"{1000 * r['predict_s'] / max(r['iterations'], 1):>7.1f} {r['total_J']:>8.2f} {PAPER_J[name]:>8.2f} "
+          f"{'yes' if r['success'] else 'NO':>3}", flush=True)
+    return r["predict_s"]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hessian", action="store_true", help="also compare exact and limited-memory Hessians")
     ap.add_argument("--repeat", type=int, default=1, help="runs per example (the median is reported)")
+    ap.add_argument("--compare", type=Path, help="another checkout to time in turn with this one")
     args = ap.parse_args()
-    print(f"{'example':<18} {'predict s':>9} {'process s':>9} {'build s':>7} {'iterations':>18} {'ms/iter':>7} "
+    print(f"{'example':<24} {'predict s':>9} {'process s':>9} {'build s':>7} {'iterations':>18} {'ms/iter':>7} "
           f"{'ours J':>8} {'paper J':>8} {'ok':>3}")
-    times = []
+    times, other = [], []
     for name in PAPER_J:
-        runs = [run(name, {}) for _ in range(args.repeat)]
-        r = sorted(runs, key=lambda x: x["predict_s"])[len(runs) // 2]
-        times.append(r["predict_s"])
-        phases = "+".join(f"{v}" for v in r["phases"].values()) + f" ({'+'.join(r['phases'])})"
-        print(f"{name:<18} {r['predict_s']:>9.2f} {r['process_s']:>9.2f} {r['build_s']:>7.2f} {phases:>18} "
-              f"{1000 * r['predict_s'] / max(r['iterations'], 1):>7.1f} {r['total_J']:>8.2f} {PAPER_J[name]:>8.2f} "
-              f"{'yes' if r['success'] else 'NO':>3}", flush=True)
-    print(f"median predict wall time: {statistics.median(times):.2f} s (max {max(times):.2f} s)")
+        runs, runs_other = [], []
+        for _ in range(args.repeat):                   # alternate, so both see the same machine load
+            runs.append(run(name, {}))
+            if args.compare:
+                runs_other.append(run(name, {}, args.compare.resolve()))
+        times.append(_row(name if not args.compare else f"{name} (this)", name, runs))
+        if args.compare:
+            other.append(_row(f"{name} (other)", name, runs_other))
+    print(f"median predict wall time: {statistics.median(times):.2f} s (max {max(times):.2f} s)"
+          + (f"; the other checkout: {statistics.median(other):.2f} s (max {max(other):.2f} s)" if other else ""))
     if args.hessian:
         print("\nHessian choice, 1 kg curl, full grid only (no coarse start):")
         for h in ("exact", "limited-memory"):

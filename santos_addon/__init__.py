@@ -2,8 +2,10 @@
 """The Blender side of Santos Ergonomics: rig building, task panel, solver subprocess, keyed results.
 
 No solver maths here: the solver runs out of process (job.py) and its result file is keyed onto the armature
-(keying.py). The modules without bpy (rigmap, colormap, job, taskfile) import without Blender; the rest are
-imported by register(), so importing this package does not need bpy either.
+(keying.py). The add-on reads the solver's pure modules (the task schema, rig files, atomic writes: no CasADi).
+The modules without bpy (rigmap, colormap, job, taskfile) import without Blender; the rest are imported by
+register(), so importing this package does not need bpy either. Where this Blender's Python has no numpy (Debian's
+own Blender), register() registers only a panel that says so and how to install it (missing.py).
 
 For scripts: bpy.ops.santos.add_rig(), bpy.ops.santos.predict(), bpy.ops.santos.cancel(); the task settings at
 armature_object.santos; santos_addon.apply_result(armature_object, result) keys a result (a dict or a file path).
@@ -13,20 +15,28 @@ from __future__ import annotations
 from typing import Any
 
 _MODULES = ("props", "ops", "ui", "batch")
+_registered: list[str] = []
 
 
 def register() -> None:
     import importlib
 
+    try:
+        import numpy  # noqa: F401
+    except ImportError as e:
+        importlib.import_module(f"{__name__}.missing").register(str(e))
+        _registered.append("missing")
+        return
     for name in _MODULES:
         importlib.import_module(f"{__name__}.{name}").register()
+        _registered.append(name)
 
 
 def unregister() -> None:
     import importlib
 
-    for name in reversed(_MODULES):
-        importlib.import_module(f"{__name__}.{name}").unregister()
+    while _registered:
+        importlib.import_module(f"{__name__}.{_registered.pop()}").unregister()
 
 
 def apply_result(armature_object: Any, result: Any) -> None:

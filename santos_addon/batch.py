@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Batch predictions without a window: each task file is solved, keyed onto a new Santos rig and rendered.
 
-One implementation behind three front ends (docs/batch.md):
+One implementation behind three front ends (docs/addon.md, "Batch runs"):
 - `blender --command santos predict TASK.json [...] --out DIR [--render animation|stills|none] [--blend]`
   (registered with bpy.utils.register_cli_command);
 - `blender --background [scene.blend] --python-expr "...batch.run_from_sys_argv()" -- TASK.json --out DIR`;
@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import math
 import os
 import sys
@@ -28,6 +27,8 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
+from ..solver.fileio import atomic_write_text
+from ..solver.task import Task, TaskError
 from . import job as jobs
 from .build import HEAT_PROP, build_rig, heat_material
 from .colormap import heat_rgb
@@ -104,47 +105,46 @@ def _arrow(name: str, tail: Vector, direction: Vector, length: float, mat, colou
     return _mesh_object(name, verts, faces, mat, colour)
 
 
-def setup_task_scene(task: dict, task_path: Path) -> bpy.types.Object:
-    """A Santos rig with the task's targets, path and hand load in the panel and as visible markers."""
+def setup_task_scene(task: Task, result: dict) -> bpy.types.Object:
+    """A Santos rig with the task's targets, path and hand load in the panel and as visible markers. The loads
+    come from the result, as the solver bound them (solver/bind.py): the hand's, in world axes, fill the panel."""
     ob = build_rig(bpy.context, None, name="Santos")
     st = ob.santos
-    st.task_name = str(task.get("name", task_path.stem))
-    st.duration, st.time_step = float(task["duration"]), float(task.get("time_step", 0.04))
+    st.task_name = task.name
+    st.duration, st.time_step = task.duration, task.time_step
     mat = _flat_material("Santos marker", MARKER)
 
     def world(p) -> Vector:
         return ob.matrix_world @ Vector(to_blender(np.asarray(p, float)))
 
-    for i, w in enumerate(task.get("waypoints", [])):
-        e = bpy.data.objects.new(f"target {i + 1} ({w['time']:g} s)", None)
+    for i, w in enumerate(task.waypoints):
+        e = bpy.data.objects.new(f"target {i + 1} ({w.time:g} s)", None)
         e.empty_display_type, e.empty_display_size = 'SPHERE', 0.03
-        e.location = world(w["position"])
+        e.location = world(w.position)
         bpy.context.collection.objects.link(e)
         item = st.targets.add()
-        item.object, item.time = e, float(w["time"])
+        item.object, item.time = e, w.time
         marker = _sphere(f"target marker {i + 1}", Vector((0, 0, 0)), 0.02, mat, MARKER)
         marker.parent = e
-    path = task.get("path")
-    if path:
+    if task.path is not None:
         cu = bpy.data.curves.new("task path", 'CURVE')
         cu.dimensions, cu.bevel_depth = '3D', 0.006
         sp = cu.splines.new('POLY')
-        sp.points.add(len(path["points"]) - 1)
-        for pt, p in zip(sp.points, path["points"]):
+        sp.points.add(len(task.path.points) - 1)
+        for pt, p in zip(sp.points, task.path.points):
             pt.co = (*world(p), 1.0)
         cob = bpy.data.objects.new("task path", cu)
         cu.materials.append(mat)
         cob.color = MARKER
         bpy.context.collection.objects.link(cob)
-        st.path_curve, st.path_start, st.path_end = cob, float(path["times"][0]), float(path["times"][-1])
-    for load in task.get("loads", []):
-        if load.get("point") == "grip" and load.get("link", 21) in (21, "wrist_flexion"):
-            st.mass += float(load.get("mass", 0.0))
-            if load.get("frame", "world") == "world":
-                f = Vector(to_blender(np.asarray(load.get("force", (0, 0, 0)), float)))
-                st.force = tuple(Vector(st.force) + ob.matrix_world.to_3x3() @ f)
-                m = Vector(to_blender(np.asarray(load.get("moment", (0, 0, 0)), float)))
-                st.moment = tuple(Vector(st.moment) + ob.matrix_world.to_3x3() @ m)
+        st.path_curve, st.path_start, st.path_end = cob, task.path.times[0], task.path.times[-1]
+    to_world = ob.matrix_world.to_3x3()
+    for load in result.get("loads", []):
+        if load["at_grip"]:
+            st.mass += float(load["mass"])
+            if load["frame"] == "world":
+                st.force = tuple(Vector(st.force) + to_world @ Vector(to_blender(np.asarray(load["force"], float))))
+                st.moment = tuple(Vector(st.moment) + to_world @ Vector(to_blender(np.asarray(load["moment"], float))))
     return ob
 
 
@@ -382,18 +382,17 @@ def _solve(task: dict, folder: Path, log) -> dict:
     return job.result()
 
 
-def _read_task(path: Path) -> dict:
+def _read_task(path: Path) -> tuple[Task, dict]:
+    """The task file, validated by the solver's schema, and the document to send to the solver (its rig path made
+    absolute, since the solver runs in another folder). Raises RuntimeError naming the problem."""
     try:
-        task = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise RuntimeError(f"task file not found: {path}") from None
-    except (ValueError, UnicodeDecodeError) as e:
-        raise RuntimeError(f"{path}: not a JSON task file ({e})") from None
-    if not isinstance(task, dict):
-        raise RuntimeError(f"{path}: a task file holds a JSON object")
-    if task.get("model") and not Path(task["model"]).is_absolute():        # relative to the task file
-        task["model"] = str((path.parent / task["model"]).resolve())
-    return task
+        task = Task.from_file(path)
+    except TaskError as e:
+        raise RuntimeError(str(e)) from None
+    doc = task.to_dict()
+    if task.model is not None:
+        doc["model"] = str(task.rig_path().resolve())
+    return task, doc
 
 
 def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", engine: str = "workbench",
@@ -411,8 +410,8 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
                "l5s1_peak_N": "", "time_s": "", "reason": ""}
         log(f"[{i}/{len(task_paths)}] {path.name}")
         try:
-            task = _read_task(path)
-            name = jobs.safe_name(task.get("name") or path.stem)
+            task, doc = _read_task(path)
+            name = jobs.safe_name(task.name)
             row["task"] = name
             folder = out / name
             folder.mkdir(exist_ok=True)
@@ -421,8 +420,8 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
             else:
                 bpy.ops.wm.read_homefile(use_empty=True)
             scene = bpy.context.scene
-            result = _solve(task, folder, log)
-            ob = setup_task_scene(task, path)
+            result = _solve(doc, folder, log)
+            ob = setup_task_scene(task, result)
             apply_result(ob, result, scene)
             arrow = add_load_arrow(ob)
             energy = float(result["metabolic"]["total_J"])
@@ -468,7 +467,7 @@ def _write_summary(path: Path, rows: list[dict]) -> None:
     w = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["task"], lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
-    jobs.write_text_atomic(path, buf.getvalue())
+    atomic_write_text(path, buf.getvalue())
 
 
 def main(argv: list[str]) -> int:

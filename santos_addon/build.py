@@ -8,6 +8,7 @@ density 1000 kg/m^3), with the heat-map material (keying.py colours it).
 from __future__ import annotations
 
 import math
+import uuid
 from pathlib import Path
 
 import bpy
@@ -165,5 +166,6 @@ def build_rig(context: bpy.types.Context, rig_path: str | Path | None = None, na
 
     st = ob.santos
     st.is_rig = True
+    st.rig_id = uuid.uuid4().hex
     st.rig_file = str(rm.path)
     return ob

@@ -11,38 +11,21 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["SolverJob", "ACTIVE", "cancel_all", "safe_name", "write_json_atomic", "write_text_atomic"]
+from ..solver.fileio import atomic_write_text
+
+__all__ = ["SolverJob", "ACTIVE", "cancel_all", "safe_name", "write_json_atomic"]
 
 ENTRY = Path(__file__).resolve().parent / "solver_entry.py"
 
-# running jobs by a key of the caller's choosing (the armature's name): santos.cancel stops them
+# running jobs by a key of the caller's choosing (the armature's rig id): santos.cancel stops them
 ACTIVE: dict[str, "SolverJob"] = {}
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write through a temporary file in the same folder, then rename: never a half-written file. (The solver
-    has its own, solver/fileio.py; importing it here would load the solver and CasADi into Blender.)"""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        mask = os.umask(0)
-        os.umask(mask)
-        os.fchmod(fd, 0o666 & ~mask)
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
 def write_json_atomic(path: Path, data: dict) -> None:
-    write_text_atomic(path, json.dumps(data, indent=1) + "\n")
+    atomic_write_text(path, json.dumps(data, indent=1) + "\n")
 
 
 def safe_name(name: str) -> str:

@@ -6,7 +6,7 @@ Keyed on every output sample, time t (s) at frame  scene.frame_start + t * fps:
 - per pose bone, custom properties  tau_<joint>  (N m) for each of its DOFs and  santos_torque_ratio  (the worst
   |tau| / tau_max over its DOFs), and its viewport colour (viridis of that ratio, colormap.py);
 - on the armature object  santos_metabolic_rate_W, santos_power_W, santos_heat_W, santos_basal_W;
-- on each body mesh its bone's  santos_torque_ratio  (read by the material) and its object colour.
+- on each body mesh its bone's heat value  santos_heat  (read by the material) and its object colour.
 The result file is kept in the .blend as a text block, and the panel's summary is filled in.
 """
 from __future__ import annotations

@@ -4,18 +4,18 @@ for scripts), cancel, load a result file."""
 from __future__ import annotations
 
 import tempfile
-import time
+import uuid
 from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, FloatProperty, StringProperty
+from bpy.props import FloatProperty, StringProperty
 from mathutils import Vector
 
 from . import job as jobs
 from .build import build_rig
 from .keying import ResultMismatch, apply_result, rigmap_of
-from .rigmap import RigMapError, from_blender, to_blender
+from .rigmap import RigMapError, from_blender
 from .taskfile import Target, TaskSettings, build_task, problems
 
 ADDON_ID = __package__.rpartition(".")[0]       # the extension's root package (bl_ext.<repo>.santos_ergonomics)
@@ -101,6 +101,56 @@ def _polyline_order(me: bpy.types.Mesh) -> list[int]:
         prev = order[-1]
         order.append(nxt[0])
     return order
+
+
+def rig_by_id(rig_id: str) -> bpy.types.Object | None:
+    """The Santos armature with this rig id (it may have been renamed since), or None if it is gone."""
+    return next((o for o in bpy.data.objects if o.type == 'ARMATURE' and o.santos.is_rig and o.santos.rig_id == rig_id),
+                None)
+
+
+def ensure_rig_id(ob: bpy.types.Object) -> str:
+    """The armature's rig id, made (or made unique, for a duplicated rig) if needed."""
+    st = ob.santos
+    if not st.rig_id or any(o is not ob and o.type == 'ARMATURE' and o.santos.rig_id == st.rig_id
+                            for o in bpy.data.objects):
+        st.rig_id = uuid.uuid4().hex
+    return st.rig_id
+
+
+def start_prediction(context: bpy.types.Context, ob: bpy.types.Object) -> tuple[jobs.SolverJob, str]:
+    """Start the solver on the armature's task in its own process; returns the job and the rig id it runs for.
+    Raises ValueError with the set-up's problems in plain words."""
+    found = task_problems(ob, context)
+    if found:
+        raise ValueError(" ".join(found))
+    task = build_task(task_settings(ob, context.evaluated_depsgraph_get()))
+    key = ensure_rig_id(ob)
+    job = jobs.SolverJob(task, user_folder(f"jobs/{key}"), python_args=tuple(bpy.app.python_args))
+    jobs.ACTIVE[key] = job
+    ob.santos.last_error = ""
+    return job, key
+
+
+def finish_prediction(context: bpy.types.Context, job: jobs.SolverJob, key: str) -> tuple[bool, str]:
+    """Key a finished job's result onto its armature (found by rig id, so a rename during the solve is harmless).
+    Returns (success, message); a failed or cancelled job, or a rig deleted meanwhile, changes nothing."""
+    jobs.ACTIVE.pop(key, None)
+    ob = rig_by_id(key)
+    if job.cancelled or job.proc.returncode != 0:
+        why = job.failure()
+        if ob is not None:
+            ob.santos.last_error = why
+        return False, why
+    if ob is None:
+        return False, "the Santos armature was deleted during the prediction; its result was not keyed"
+    try:
+        apply_result(ob, job.result(), context.scene)
+    except (ResultMismatch, OSError, ValueError) as e:
+        ob.santos.last_error = str(e)
+        return False, str(e)
+    st = ob.santos
+    return True, f"{st.total_J:.1f} J, {st.status}, {st.wall_time:.1f} s"
 
 
 def task_problems(ob: bpy.types.Object, context: bpy.types.Context) -> list[str]:
@@ -209,41 +259,24 @@ class SANTOS_OT_predict(bpy.types.Operator):
 
     def _start(self, context: bpy.types.Context) -> bool:
         ob = santos_armature(context)
-        found = task_problems(ob, context)
-        if found:
-            ob.santos.last_error = found[0]
-            self.report({'ERROR'}, " ".join(found))
+        try:
+            self._job, self._key = start_prediction(context, ob)
+        except ValueError as e:
+            ob.santos.last_error = str(e)
+            self.report({'ERROR'}, str(e))
             return False
-        task = build_task(task_settings(ob, context.evaluated_depsgraph_get()))
-        folder = user_folder(f"jobs/{jobs.safe_name(ob.name)}")
-        self._key = ob.name
-        self._job = jobs.SolverJob(task, folder, python_args=tuple(bpy.app.python_args))
-        jobs.ACTIVE[self._key] = self._job
         wm = context.window_manager
         wm.santos_running, wm.santos_progress, wm.santos_message = True, 0.0, "starting the solver"
-        ob.santos.last_error = ""
         return True
 
     def _finish(self, context: bpy.types.Context) -> set[str]:
-        job, wm = self._job, context.window_manager
-        jobs.ACTIVE.pop(self._key, None)
+        wm = context.window_manager
         wm.santos_running, wm.santos_progress, wm.santos_message = False, 0.0, ""
-        ob = bpy.data.objects.get(self._key)
-        if job.cancelled or job.proc.returncode != 0:
-            why = job.failure()
-            if ob is not None:
-                ob.santos.last_error = why
-            self.report({'WARNING'} if job.cancelled else {'ERROR'}, f"Santos: {why}")
+        ok, message = finish_prediction(context, self._job, self._key)
+        if not ok:
+            self.report({'WARNING'} if self._job.cancelled else {'ERROR'}, f"Santos: {message}")
             return {'CANCELLED'}
-        try:
-            apply_result(ob, job.result(), context.scene)
-        except (ResultMismatch, OSError, ValueError) as e:
-            if ob is not None:
-                ob.santos.last_error = str(e)
-            self.report({'ERROR'}, f"Santos: {e}")
-            return {'CANCELLED'}
-        st = ob.santos
-        self.report({'INFO'}, f"Santos: {st.total_J:.1f} J, {st.status}, {st.wall_time:.1f} s")
+        self.report({'INFO'}, f"Santos: {message}")
         return {'FINISHED'}
 
     def execute(self, context: bpy.types.Context) -> set[str]:

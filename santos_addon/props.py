@@ -58,6 +58,8 @@ class SANTOS_PG_task(bpy.types.PropertyGroup):
     """A Santos armature's task and its last result."""
 
     is_rig: BoolProperty(name="Santos rig", default=False, options={'HIDDEN'})
+    rig_id: StringProperty(name="Rig id", options={'HIDDEN'},
+                           description="Identifies the rig while a prediction runs, whatever it is renamed to")
     rig_file: StringProperty(name="Rig file", subtype='FILE_PATH', description="Model the armature was built from")
     task_name: StringProperty(name="Task", default="task", description="Name of the task and its action")
     targets: CollectionProperty(type=SANTOS_PG_target)

@@ -13,16 +13,15 @@ holds -q. The bone's Euler order composes its joints in chain order, as the DH c
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["B", "to_blender", "from_blender", "RigMap", "BoneMap", "Channel", "SegmentMap", "load_rigmap",
-           "DEFAULT_RIG", "RigMapError"]
+from ..solver.model import RigError, parse_model, read_rig
 
-DEFAULT_RIG = Path(__file__).resolve().parent.parent / "rigs" / "santos21.toml"
+__all__ = ["B", "to_blender", "from_blender", "RigMap", "BoneMap", "Channel", "SegmentMap", "load_rigmap",
+           "RigMapError"]
 
 # root frame -> armature space: (X, Y, Z) = (-z, -x, y)
 B = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -170,20 +169,15 @@ def _bone_frame(name: str, head: np.ndarray, tail: np.ndarray, axes: list[np.nda
 
 
 def load_rigmap(path: str | Path | None = None) -> RigMap:
-    """Read the joints, bones, segments and grip point of a rig file (schema santos-rig/1)."""
-    path = Path(path) if path is not None else DEFAULT_RIG
+    """The armature of a rig file (schema santos-rig/1; default rigs/santos21.toml): its joints, segments and grip
+    point as the solver reads and validates them (solver/model.py), and its [[bone]] tables."""
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise RigMapError(f"rig file not found: {path}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise RigMapError(f"{path}: not a readable rig file: {e}") from None
-    joints = doc.get("joint") or []
-    by_name = {}
-    for i, j in enumerate(joints):
-        where = f"joint {i + 1} ({j.get('name')})"
-        by_name[j.get("name")] = (i, _vec(j, "centre", where), _unit(_vec(j, "axis", where)),
-                                  float(j.get("torque_pos", 0.0)), float(j.get("torque_neg", 0.0)))
+        doc, path, sha = read_rig(path)
+        model = parse_model(doc, path, sha)
+    except RigError as e:
+        raise RigMapError(str(e)) from None
+    by_name = {j.name: (j.index - 1, np.asarray(j.centre), np.asarray(j.axis), j.torque_pos, j.torque_neg)
+               for j in model.joints}
     bones_raw = doc.get("bone")
     if not isinstance(bones_raw, list) or not bones_raw:
         raise RigMapError(f"{path}: no [[bone]] tables: the armature cannot be built")
@@ -221,18 +215,13 @@ def load_rigmap(path: str | Path | None = None) -> RigMap:
         bones.append(BoneMap(name, bones[-1].name if bones else None, head, tail, R, mode, chans))
         for c in chans:
             channels[c.index] = c
-    if expected != len(joints):
-        raise RigMapError(f"{path}: the bones carry {expected} of the {len(joints)} joints")
+    if expected != model.n_dof:
+        raise RigMapError(f"{path}: the bones carry {expected} of the {model.n_dof} joints")
     bone_of = {c.joint: c.bone for c in channels.values()}
-    segments = []
-    for k, s in enumerate(doc.get("segment") or []):
-        where = f"segment {k + 1} ({s.get('name')})"
-        if s.get("joint") not in bone_of:
-            raise RigMapError(f"{where}: unknown joint {s.get('joint')!r}")
-        segments.append(SegmentMap(s["name"], bone_of[s["joint"]], _vec(s, "proximal", where),
-                                   _vec(s, "distal", where), float(s.get("mass", 0.0))))
-    grip = _vec(doc.get("end_effector") or {}, "point", "end_effector")
+    segments = tuple(SegmentMap(s.name, bone_of[model.joints[s.link - 1].name], np.asarray(s.proximal),
+                                np.asarray(s.distal), s.mass) for s in model.segments)
+    grip = np.asarray(model.grip_rest)
     last = bones[-1]
-    return RigMap(name=str((doc.get("model") or {}).get("name", path.stem)), path=path, bones=tuple(bones),
-                  channels=tuple(channels[i] for i in range(len(joints))), segments=tuple(segments),
+    return RigMap(name=model.name, path=path, bones=tuple(bones),
+                  channels=tuple(channels[i] for i in range(model.n_dof)), segments=segments,
                   grip_bone=last.name, grip_local=last.rest.T @ (grip - last.head), grip_rest=grip)

@@ -1,16 +1,17 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""From the panel's values to a solver task (schema santos-task/1, docs/formats.md), and the checks a designer
-sees before solving. No bpy: positions arrive already in the solver's root frame (m), times in s.
+"""From the panel's values to a solver task (the solver's own schema, solver/task.py; docs/formats.md), and the
+checks a designer sees before solving. No bpy: positions arrive already in the solver's root frame (m), times in s.
 
 The solver checks the task again, including the exact reach of every target; these checks only catch, in plain
 words, what can be seen without solving.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from ..solver.task import SCHEMA, Task
 
 __all__ = ["Target", "TaskSettings", "problems", "build_task"]
 
@@ -113,7 +114,7 @@ def _path(s: TaskSettings) -> dict | None:
 
 
 def build_task(s: TaskSettings) -> dict:
-    """The santos-task/1 document for these settings (call problems() first)."""
+    """The task document for these settings, validated by the solver's schema (call problems() first)."""
     loads = []
     if s.mass > 0:
         loads.append({"link": 21, "point": "grip", "mass": float(s.mass)})
@@ -122,7 +123,7 @@ def build_task(s: TaskSettings) -> dict:
                       "moment": [float(x) for x in s.moment], "frame": "world"})
     placed = sorted((t for t in s.targets if t.position is not None), key=lambda t: t.time)
     task = {
-        "schema": "santos-task/1",
+        "schema": SCHEMA,
         "name": s.name,
         "description": "set up in Blender with the Santos Ergonomics add-on",
         "model": s.rig,
@@ -137,6 +138,4 @@ def build_task(s: TaskSettings) -> dict:
     path = _path(s)
     if path is not None:
         task["path"] = path
-    if not all(math.isfinite(v) for v in (task["duration"], task["time_step"])):
-        raise ValueError("duration and time step must be finite")
-    return task
+    return Task.from_dict(task).to_dict()          # validated by the solver's schema (TaskError, a ValueError)

@@ -5,7 +5,7 @@
 
 h_m,i = heat_scale / tau_max,i with tau_max taken in the direction of the torque (docs/model.md), i.e. the
 maintenance heat is proportional to the fraction of maximum voluntary torque. Shortening heat is neglected, as in
-the paper (docs/energy.md). The optimiser (predict.py) prices the same coefficients, heat_coefficients(model).
+the paper (docs/energy.md). The optimiser (ocp/nlp.py) prices the same coefficients, heat_coefficients(model).
 """
 from __future__ import annotations
 

@@ -23,7 +23,7 @@ import numpy as np
 from .bind import BoundTask, UnreachableError, bind
 from .bspline import BSpline
 from .ergonomics import Motion, assess
-from .model import Model, load_model
+from .model import Model
 from .ocp.guess import cold_start, perturbed_starts, warm_start_points
 from .ocp.motion import Evaluation, evaluate
 from .ocp.nlp import NLP, ProblemSpec, nlp_for

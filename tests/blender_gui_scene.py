@@ -1,13 +1,14 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Run inside Blender's full GUI (tools/real_blender.py gui_screenshot): once the window is up, add the Santos rig,
 key the result file $SANTOS_GUI_RESULT onto it, go to its frame of highest torque, open the sidebar on the
-"Santos" tab with the heat map showing, and touch $SANTOS_GUI_READY."""
+"Santos" tab with the heat map showing, and touch $SANTOS_GUI_READY. Without $SANTOS_GUI_RESULT (a Blender without
+numpy, where the tab only says what is missing) it just opens the sidebar on the Santos tab."""
 import json
 import os
+import sys
 
 import addon_utils
 import bpy
-import numpy as np
 
 MODULE = "bl_ext.user_default.santos_ergonomics"
 
@@ -22,9 +23,14 @@ def _view3d():
 
 
 def _setup():
+    if not os.environ.get("SANTOS_GUI_RESULT"):
+        _, area, _ = _view3d()
+        area.spaces.active.show_region_ui = True
+        area.tag_redraw()
+        return None
+    import numpy as np
     if not hasattr(bpy.types.Object, "santos"):
         addon_utils.enable(MODULE, default_set=True)
-    import sys
     santos_addon = sys.modules[MODULE + ".santos_addon"]
     batch = sys.modules[MODULE + ".santos_addon.batch"]
     window, area, region = _view3d()
@@ -32,8 +38,8 @@ def _setup():
         for ob in list(bpy.data.objects):
             bpy.data.objects.remove(ob)
         result = json.loads(open(os.environ["SANTOS_GUI_RESULT"], encoding="utf-8").read())
-        from pathlib import Path
-        ob = batch.setup_task_scene(result["task"], Path(os.environ["SANTOS_GUI_RESULT"]))
+        task = sys.modules[MODULE + ".solver.task"].Task.from_dict(result["task"])
+        ob = batch.setup_task_scene(task, result)
         santos_addon.apply_result(ob, result)
         batch.add_load_arrow(ob)
         peak = int(np.argmax(np.max(np.asarray(result["torque_ratio"]), axis=1)))
@@ -59,7 +65,8 @@ def _santos_tab():
     ui = next(r for r in area.regions if r.type == 'UI')
     ui.active_panel_category = "Santos"
     area.tag_redraw()
-    print("SANTOS_GUI_TAB", ui.active_panel_category, flush=True)
+    print("SANTOS_GUI_TAB", ui.active_panel_category, "MISSING_NUMPY_PANEL",
+          hasattr(bpy.types, "SANTOS_PT_missing_numpy"), flush=True)
 
 
 def _ready():

@@ -1,6 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Shared fixtures: the default model (loaded once), a seeded random generator, and the Blender extension built
-from this tree and installed into an isolated Blender user folder (the bpy module, no Blender binary)."""
+from this tree and installed into an isolated Blender user folder (the bpy module, no Blender binary).
+
+The source tree is also importable as the package `santos_ergonomics` (as Blender imports the extension, under a
+parent package), so the add-on's bpy-free modules and their relative imports of the solver work in tests."""
 from __future__ import annotations
 
 import os
@@ -20,8 +23,15 @@ ROOT = Path(__file__).resolve().parent.parent
 EXT_ID = "santos_ergonomics"
 EXT_MODULE = f"bl_ext.user_default.{EXT_ID}"
 
+import importlib.util  # noqa: E402
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+
+_spec = importlib.util.spec_from_file_location("santos_ergonomics", ROOT / "__init__.py",
+                                               submodule_search_locations=[str(ROOT)])
+sys.modules["santos_ergonomics"] = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(sys.modules["santos_ergonomics"])
 
 from solver import Model, load_model  # noqa: E402
 
@@ -76,7 +86,7 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
-    """Guard against the bpy module's hang at interpreter exit (shared/research/blender-ecosystem.md): once the
+    """Guard against the bpy module's hang at interpreter exit (a known problem of the bpy wheel, docs/addon.md): once the
     summary is printed, leave at once with pytest's exit status."""
     if "bpy" in sys.modules:
         sys.stdout.flush()

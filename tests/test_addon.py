@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
-from mathutils import Matrix, Vector  # noqa: E402
+from mathutils import Vector  # noqa: E402
 
 from solver import end_effector_position, joint_centres  # noqa: E402
 
@@ -329,6 +329,29 @@ def test_cancel_kills_the_solver_and_leaves_the_rig_unchanged(santos, scene):
     assert bpy.ops.santos.cancel() == {'CANCELLED'}          # nothing left to cancel
 
 
+def test_renaming_the_armature_during_a_solve_keys_the_result_on_it(santos, scene):
+    """A solve in flight follows its rig by id, not name: renamed meanwhile, the rig still gets the result; a
+    duplicate of the rig gets an id of its own; a rig deleted meanwhile gives a plain error."""
+    ops = addon(santos, "ops")
+    ob = add_santos(santos)
+    set_targets(ob, santos, targets=[(0.0, (0.30, 0.0, 0.30)), (1.0, (0.35, 0.25, 0.25))], name="renamed reach")
+    ob.santos.duration, ob.santos.time_step, ob.santos.control_points = 1.0, 0.05, 6
+    job, key = ops.start_prediction(bpy.context, ob)
+    ob.name = "Santos renamed while solving"
+    job.wait()
+    ok, message = ops.finish_prediction(bpy.context, job, key)
+    assert ok, message
+    assert ob.santos.result_text is not None and ob.animation_data.action.name == "renamed reach"
+    twin = ob.copy()
+    bpy.context.collection.objects.link(twin)
+    assert ops.ensure_rig_id(twin) != ops.ensure_rig_id(ob)
+    job, key = ops.start_prediction(bpy.context, twin)
+    bpy.data.objects.remove(twin)
+    job.wait()
+    ok, message = ops.finish_prediction(bpy.context, job, key)
+    assert not ok and "deleted during the prediction" in message
+
+
 def test_cancel_operator_stops_a_running_job(santos, scene, tmp_path):
     jobs = addon(santos, "job")
     task = json.loads((ROOT / "solver" / "examples" / "lever_pull_500N.json").read_text())
@@ -427,6 +450,14 @@ def test_path_curve_and_force_direction_become_solver_inputs(santos, scene):
 def test_unregister_removes_handlers_and_menus(santos):
     for handlers in (bpy.app.handlers.frame_change_post, bpy.app.handlers.load_post, bpy.app.handlers.depsgraph_update_post):
         assert not [h for h in handlers if "santos" in getattr(h, "__module__", "")]
+
+
+def test_blender_loads_only_the_solvers_pure_modules(predicted, santos):
+    """The add-on reads the solver's schema, rig reader and atomic write, never its maths: after a prediction,
+    Blender's process holds no kinematics, dynamics, OCP or predictor module of the extension's solver."""
+    loaded = {m.removeprefix(f"{EXT_MODULE}.solver.") for m in sys.modules if m.startswith(f"{EXT_MODULE}.solver.")}
+    assert {"task", "model", "fileio"} <= loaded
+    assert not loaded & {"kinematics", "dynamics", "predictor", "bind", "ocp", "ocp.nlp", "ergonomics", "ik"}, loaded
 
 
 def test_batch_predicts_renders_and_reports_each_task(santos, tmp_path, capsys):

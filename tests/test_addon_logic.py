@@ -9,10 +9,10 @@ import sys
 import numpy as np
 import pytest
 
-from santos_addon.colormap import STOPS, heat_rgb, srgb_to_linear
-from santos_addon.job import SolverJob
-from santos_addon.rigmap import B, RigMapError, from_blender, load_rigmap, to_blender
-from santos_addon.taskfile import Target, TaskSettings, build_task, problems
+from santos_ergonomics.santos_addon.colormap import STOPS, heat_rgb, srgb_to_linear
+from santos_ergonomics.santos_addon.job import SolverJob
+from santos_ergonomics.santos_addon.rigmap import B, RigMapError, from_blender, load_rigmap, to_blender
+from santos_ergonomics.santos_addon.taskfile import Target, TaskSettings, build_task, problems
 
 
 def test_rigmap_agrees_with_the_solvers_model(model):
@@ -30,7 +30,7 @@ def test_rigmap_agrees_with_the_solvers_model(model):
 
 
 def test_rigmap_rejects_bones_that_do_not_fit_the_joints(tmp_path):
-    from santos_addon.rigmap import DEFAULT_RIG
+    from solver.model import DEFAULT_RIG
     text = DEFAULT_RIG.read_text()
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace('joints = ["elbow_flexion", "forearm_pronation"]', 'joints = ["elbow_flexion"]'))

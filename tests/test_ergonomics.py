@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Ergonomic assessment (solver/ergonomics.py). Table lookups are checked cell by cell against the tables of
-McAtamney & Corlett 1993 as transcribed in shared/research/ergonomics-metrics.md 3.1; formulas against values
+"""Ergonomic assessment (solver/ergonomics/). Table lookups are checked cell by cell against the tables of
+McAtamney & Corlett 1993 as transcribed in the research note on ergonomic metrics, 3.1 (docs/ergonomics.md); formulas against values
 computed by hand from the published equations and parameters (cited beside each test)."""
 from __future__ import annotations
 
@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver import ergonomics as ergo
 from solver.task import AssessmentSettings, TaskError
 from solver.ergonomics import (ErgonomicsError, frey_law_endurance_s, percent_capable, potvin_mae,
                                rohmert_endurance_min, rula_action_level, rula_force_score, rula_grand_score,

@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The real-Blender tier: Debian trixie's Blender 4.3 (Python 3.13, numpy 2) in a debootstrap chroot
 (tools/real_blender.py, cached between runs). Installs the built linux zip with `blender --command extension
-install-file`, runs the batch command under --background, and takes a screenshot of the full GUI under Xvfb.
+install-file`, runs the batch command under --background, and takes a screenshot of the full GUI under Xvfb; on the
+same system without numpy (as Debian installs its blender package), the extension registers and says what is missing.
 Needs root (debootstrap, chroot); the first run provisions the chroot (about 5 minutes)."""
 from __future__ import annotations
 
@@ -88,7 +89,41 @@ def test_full_gui_with_the_santos_tab_and_heat_map(blender, tmp_path):
         assert rb.batch(ws, [str(EXAMPLES / "biceps_curl_1kg.json")], render="none").returncode == 0
     shot = tmp_path / "gui.png"
     log = rb.gui_screenshot(ws, result, shot)
-    assert "SANTOS_GUI_TAB Santos" in log and "SANTOS_GUI_FAILED" not in log, log[-3000:]
+    assert "SANTOS_GUI_TAB Santos MISSING_NUMPY_PANEL False" in log and "SANTOS_GUI_FAILED" not in log, log[-3000:]
     assert "Traceback" not in log, log[-3000:]        # the Santos panels drew without a Python error
     assert shot.stat().st_size > 50_000
     assert rb.image_stddev(ws / "shot.png") > 0.05
+
+
+NO_NUMPY_CHECK = """
+import addon_utils, bpy
+try:
+    import numpy
+    print("NUMPY_MISSING False")
+except ImportError:
+    print("NUMPY_MISSING True")
+print("ENABLED", addon_utils.check("bl_ext.user_default.santos_ergonomics")[1])
+print("PANEL", hasattr(bpy.types, "SANTOS_PT_missing_numpy"), "RIG_OPERATOR", hasattr(bpy.types, "SANTOS_OT_add_rig"))
+"""
+
+
+def test_without_numpy_the_extension_registers_and_says_how_to_get_it(extension_zip, tmp_path):
+    """Debian's blender package does not pull in python3-numpy: the extension must still install and register, its
+    Santos tab must say in plain words that numpy is missing and how to get it, and its command line likewise."""
+    root = rb.provision_without_numpy()
+    with rb.mounted(root):
+        ws = rb.workspace("santos-no-numpy", root)
+        r = rb.install_extension(ws, extension_zip)
+        assert r.returncode == 0, r.stdout + r.stderr
+        r = rb.run(["blender", "--background", "--python-expr", NO_NUMPY_CHECK], env=rb.blender_env(ws), root=root)
+        out = r.stdout + r.stderr
+        assert "NUMPY_MISSING True" in out and "ENABLED True" in out, out[-3000:]
+        assert "PANEL True RIG_OPERATOR False" in out, out[-3000:]
+        assert "sudo apt install python3-numpy" in out and "Traceback" not in out, out[-3000:]
+        r = rb.run(["blender", "--background", "--command", "santos", "predict", "task.json", "--out", "out"],
+                   env=rb.blender_env(ws), root=root)
+        assert r.returncode == 1 and "sudo apt install python3-numpy" in r.stdout + r.stderr
+        shot = tmp_path / "no_numpy.png"
+        log = rb.gui_screenshot(ws, None, shot)
+        assert "SANTOS_GUI_TAB Santos MISSING_NUMPY_PANEL True" in log and "Traceback" not in log, log[-3000:]
+        assert rb.image_stddev(ws / "shot.png") > 0.05

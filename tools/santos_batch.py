@@ -37,4 +37,4 @@ if __name__ == "__main__":
     code = _run()
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(code)          # the bpy module can hang at interpreter exit (shared research note); leave at once
+    os._exit(code)          # the bpy module can hang at interpreter exit (docs/addon.md); leave at once
