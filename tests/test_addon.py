@@ -492,3 +492,16 @@ def test_batch_predicts_renders_and_reports_each_task(santos, tmp_path, capsys):
     assert not (out / "too_low" / "result.json").exists()
     assert batch.main(["predict", "--out", str(out)]) == 2                                 # no task given
 
+
+
+def test_the_demo_script_runs_the_batch_from_the_source_tree(tmp_path):
+    """`make demo`'s command: tools/santos_batch.py with the bpy module registers the add-on from this tree (not an
+    installed extension) and runs the batch (here without rendering)."""
+    import subprocess
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "santos_batch.py"),
+                        str(ROOT / "solver" / "examples" / "lever_pull_10N.json"), "--out", str(tmp_path),
+                        "--render", "none"], capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    result = json.loads((tmp_path / "lever_pull_10N" / "result.json").read_text())
+    assert result["metabolic"]["total_J"] == pytest.approx(200.82, rel=0.005) and result["ergonomics"]
+    assert (tmp_path / "summary.csv").read_text().splitlines()[1].startswith("lever_pull_10N,ok,")
