@@ -23,8 +23,8 @@ from .kinematics import end_effector_position
 from .model import Model, load_model
 from .task import Task, TaskError
 
-__all__ = ["BoundTask", "Targets", "UnreachableError", "bind", "solver_loads", "initial_posture", "targets_of",
-           "reach_postures"]
+__all__ = ["BoundTask", "Targets", "UnreachableError", "bind", "model_for", "solver_loads", "initial_posture",
+           "targets_of", "reach_postures"]
 
 
 class UnreachableError(TaskError):
@@ -65,10 +65,18 @@ class BoundTask:
         return load_parameters(self.loads)
 
 
+def model_for(task: Task) -> Model:
+    """The model a task names: its body of the family, else its rig file, else rigs/santos21.toml."""
+    if task.body is not None:
+        from .bodies import body_model_of
+        return body_model_of(task.body)
+    return load_model(task.rig_path())
+
+
 def bind(task: Task, model: Model | None = None, *, check_reach: bool = True) -> BoundTask:
-    """Check `task` against `model` (default: the task's rig, else rigs/santos21.toml) and resolve it."""
+    """Check `task` against `model` (default: model_for(task)) and resolve it."""
     if model is None:
-        model = load_model(task.rig_path())
+        model = model_for(task)
     loads = solver_loads(model, task)
     q_init = initial_posture(model, task)
     targets = targets_of(task)
@@ -157,8 +165,9 @@ def reach_postures(model: Model, targets: Targets) -> list[np.ndarray]:
     for label, p, tol in zip(targets.labels, targets.points, targets.tolerances):
         dist, q = closest_reach(model, p, start)
         if dist > tol:
+            who = f" for the {model.body_name} body" if model.body_name else ""
             raise UnreachableError(
-                f"{label}: target ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of reach by {dist - tol:.3f} m "
+                f"{label}: target ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of reach{who} by {dist - tol:.3f} m "
                 f"(the closest the grip gets within the joint limits is {dist:.3f} m away)")
         postures.append(q)
         start = [q]

@@ -6,6 +6,9 @@
     show RESULT.json                                       summarise a result file
     assess RESULT.json [--json] [--cycles-per-minute N]    ergonomic assessment: percent capable, RULA, endurance,
                                                            fatigue, L5/S1 compression (docs/ergonomics.md)
+    body --sex SEX (--percentile P | --stature M --mass KG) [-o FILE.toml]
+                                                           a body of the family: stature, mass, segments,
+                                                           strengths; -o writes it as a rig file
     summary                                                the model and the torques of a sample posture
     dh                                                     the derived Denavit-Hartenberg table (Markdown)
 
@@ -25,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bind import UnreachableError, bind
+from .bind import UnreachableError, bind, model_for
 from .dynamics import Load, inverse_dynamics
 from .ergonomics import ErgonomicsError, Motion, assess, report
 from .kinematics import end_effector_position
@@ -92,7 +95,7 @@ def _error(kind: str, message: str, code: int, quiet: bool = False) -> int:
 
 def _load(task_path: str) -> tuple[Task, Model]:
     task = Task.from_file(task_path)
-    return task, load_model(task.rig_path())
+    return task, model_for(task)
 
 
 def cmd_predict(args: argparse.Namespace) -> int:
@@ -201,6 +204,40 @@ def cmd_show(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def body_report(model: Model) -> str:
+    """A body's stature, mass, segment lengths and masses, and strengths, for people."""
+    b = model.body or {}
+    out = [f"body {model.body_name or model.name}: {b.get('sex', 'male')}, stature {model.stature:.4f} m, "
+           f"mass {model.body_mass:.2f} kg" + (f" ({b['percentile']:g}th percentile)" if b.get("percentile") else ""),
+           f"  strength: {b.get('strength', 'population')} mode, percentile {b.get('strength_percentile', 50):g}; "
+           f"moving mass {model.moving_mass:.2f} kg", "",
+           f"  {'segment':<24} {'length (m)':>10} {'mass (kg)':>10}"]
+    for seg in model.segments:
+        out.append(f"  {seg.name:<24} {np.linalg.norm(seg.distal - seg.proximal):>10.4f} {seg.mass:>10.4f}")
+    out += ["", f"  {'joint':<24} {'torque + (N m)':>14} {'torque - (N m)':>14}"]
+    for j in model.joints:
+        out.append(f"  {j.name:<24} {j.torque_pos:>14.2f} {j.torque_neg:>14.2f}")
+    return "\n".join(out)
+
+
+def cmd_body(args: argparse.Namespace) -> int:
+    from .bodies import Body, BodyError, body_model_of, body_rig
+    from .fileio import atomic_write_text
+    try:
+        body = Body.make(args.sex, percentile=args.percentile, stature=args.stature, mass=args.mass,
+                         strength=args.strength, strength_percentile=args.strength_percentile)
+        model = body_model_of(body)
+    except (BodyError, RigError) as e:
+        return _error("invalid_input", str(e), EXIT_INVALID, True)
+    if args.output:
+        parent = Path(args.output).resolve().parent
+        if not parent.is_dir():
+            return _error("invalid_input", f"output folder does not exist: {parent}", EXIT_INVALID, True)
+        atomic_write_text(args.output, body_rig(body))
+    print(body_report(model))
+    return EXIT_OK
+
+
 def cmd_model(args: argparse.Namespace) -> int:
     try:
         model = load_model(args.rig)
@@ -236,6 +273,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     a.add_argument("--static", action="store_true", help="the posture is held more than a minute (RULA)")
     s = sub.add_parser("show", help="summarise a result file")
     s.add_argument("result")
+    b = sub.add_parser("body", help="a body of the family (sex and percentile, or stature and mass)")
+    b.add_argument("--sex", required=True, help="female or male")
+    b.add_argument("--percentile", type=float, help="stature and mass percentile of the sex, 1..99 (5, 50, 95: "
+                                                     "3DSSPP's NHANES presets)")
+    b.add_argument("--stature", type=float, help="stature in m (with --mass)")
+    b.add_argument("--mass", type=float, help="body mass in kg (with --stature)")
+    b.add_argument("--strength", default="population", help="population (default: the sex's mean strength, "
+                                                             "whatever the size) or size (scaled by mass and stature)")
+    b.add_argument("--strength-percentile", type=float, default=50.0, help="strength percentile, 1..99 (default 50)")
+    b.add_argument("-o", "--output", help="write the body as a rig file (santos-rig/1 TOML)")
     sub.add_parser("summary", help="print the model and the joint torques of a sample posture")
     sub.add_parser("dh", help="print the derived Denavit-Hartenberg table (Markdown)")
     args = parser.parse_args(argv)
@@ -247,4 +294,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return cmd_show(args)
     if args.command == "assess":
         return cmd_assess(args)
+    if args.command == "body":
+        return cmd_body(args)
     return cmd_model(args)

@@ -96,7 +96,13 @@ class Model:
     stature: float           # m
     heat_scale: float        # W; h_m,i = heat_scale / tau_max,i
     segments: tuple[Segment, ...] = ()
+    body: dict | None = None                # the body of the family it was made for (solver/bodies), if any
     grip_rest: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(3)))   # (3,) m, the grip point in the root frame at q = 0
+
+    @property
+    def body_name(self) -> str | None:
+        """The body's name ("female-5", ...) for a body of the family, else None."""
+        return self.name.removeprefix("santos21 ") if self.body is not None else None
 
     @cached_property
     def fingerprint(self) -> str:
@@ -290,6 +296,7 @@ def parse_model(doc: dict, path: Path, sha256: str = "") -> Model:
         heat_scale=_number(m, "heat_scale", "[model]", nonneg=True),
         segments=tuple(segments),
         grip_rest=_frozen(grip),
+        body=dict(m["body"]) if isinstance(m.get("body"), dict) else None,
     )
 
 

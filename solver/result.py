@@ -110,7 +110,7 @@ class Result:
             "task_name": task.name,
             "model": {"name": model.name, "rig_file": str(Path(model.path).resolve()), "sha256": model.sha256,
                       "fingerprint": model.fingerprint, "n_dof": model.n_dof, "body_mass_kg": model.body_mass,
-                      "stature_m": model.stature},
+                      "stature_m": model.stature, "body": model.body, "body_name": model.body_name},
             "times": _list(times),
             "joint_names": list(model.joint_names),
             "q": _list(ev.q), "qd": _list(ev.qd), "qdd": _list(ev.qdd), "tau": _list(tau),
@@ -151,6 +151,16 @@ class Result:
         from .model import DEFAULT_RIG, RigError, load_model
         rec = self.data.get("model", {})
         want = rec.get("sha256")
+        if rig is None and rec.get("body"):
+            from .bodies import Body, BodyError, body_model_of
+            try:
+                model = body_model_of(Body.from_record(rec["body"]))
+            except BodyError as e:
+                raise ResultError(f"the result's body cannot be made: {e}") from None
+            if want is not None and model.sha256 != want:
+                raise ResultError(f"the {model.body_name} body is not the one this result was predicted for "
+                                  f"(sha256 {model.sha256[:12]}, not the recorded {want[:12]}): the body data changed")
+            return model
         if rig is not None:
             candidates = [Path(rig)]
         else:

@@ -125,6 +125,7 @@ class AssessmentSettings:
     neck_score: int = 1                # the model has no neck: RULA neck score assumed (1 = 0-10 deg flexion)
     legs_score: int = 1                # the model has no legs: 1 = standing balanced, supported
     static: bool = False               # the posture is held > 1 min (RULA muscle use)
+    population: str | None = None      # percent capable against "female" or "male"; None: the body's own sex
 
     @classmethod
     def from_dict(cls, d: Any, duration: float | None = None) -> AssessmentSettings:
@@ -145,10 +146,14 @@ class AssessmentSettings:
         static = d.get("static", False)
         if not isinstance(static, bool):
             raise TaskError("assessment.static must be true or false")
+        population = d.get("population")
+        if population not in (None, "female", "male"):
+            raise TaskError(f"assessment.population must be \"female\" or \"male\", got {json.dumps(population)}")
         if duration is not None and 60.0 / cpm < duration - 1e-9:
             raise TaskError(f"assessment.cycles_per_minute: {cpm:g} cycles per minute leave {60.0 / cpm:g} s per "
                             f"cycle, less than the motion takes ({duration:g} s)")
-        return cls(cycles_per_minute=cpm, shift_hours=hours, neck_score=int(neck), legs_score=int(legs), static=static)
+        return cls(cycles_per_minute=cpm, shift_hours=hours, neck_score=int(neck), legs_score=int(legs), static=static,
+                   population=population)
 
     def to_dict(self) -> dict:
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
@@ -168,6 +173,7 @@ class Task:
     options: Options = field(default_factory=Options)
     assessment: AssessmentSettings = field(default_factory=AssessmentSettings)
     model: str | None = None
+    body: Any = None                   # a solver.bodies.Body, or None for the rig file (`model`)
     description: str = ""
     source: Path | None = None
 
@@ -210,8 +216,8 @@ class Task:
     def from_dict(cls, d: Any, source: Path | None = None) -> Task:
         """Validate a task document (the parsed JSON) and build a Task. `source`: the file it came from, against
         whose folder a relative `model` path is resolved."""
-        top = {"schema", "name", "description", "model", "duration", "time_step", "waypoints", "path", "loads",
-               "initial_posture", "options", "assessment"}
+        top = {"schema", "name", "description", "model", "body", "duration", "time_step", "waypoints", "path",
+               "loads", "initial_posture", "options", "assessment"}
         d = _obj(d, "task", top, {"schema", "duration", "waypoints"})
         if d["schema"] != SCHEMA:
             raise TaskError(f"field 'schema' must be {SCHEMA!r}, got {json.dumps(d['schema'])}")
@@ -224,12 +230,15 @@ class Task:
         model = d.get("model")
         if model is not None and (not isinstance(model, str) or not model):
             raise TaskError("field 'model' must be a rig file path or null")
+        body = _body(d.get("body"))
+        if body is not None and model is not None:
+            raise TaskError("give either 'body' (a body of the family) or 'model' (a rig file), not both")
         duration, dt = _timing(d)
         return cls(name=name, duration=duration, time_step=dt, waypoints=_waypoints(d["waypoints"], duration),
                    path=_path(d.get("path"), duration), loads=_loads(d.get("loads", [])),
                    initial_posture=_posture(d.get("initial_posture")), options=_options(d.get("options", {})),
                    assessment=AssessmentSettings.from_dict(d.get("assessment"), duration), model=model,
-                   description=description, source=source)
+                   body=body, description=description, source=source)
 
     def to_dict(self) -> dict:
         """The task as a JSON-ready document (the form from_dict reads)."""
@@ -237,6 +246,8 @@ class Task:
         if self.description:
             d["description"] = self.description
         d["model"] = self.model
+        if self.body is not None:
+            d["body"] = self.body.spec()
         d["duration"] = self.duration
         d["time_step"] = self.time_step
         d["waypoints"] = [{"time": w.time, "position": list(w.position),
@@ -258,6 +269,16 @@ class Task:
 # ---------------------------------------------------------------------------------------------------------
 # The parts of a task document
 # ---------------------------------------------------------------------------------------------------------
+
+def _body(raw: Any) -> Any:
+    if raw is None:
+        return None
+    from .bodies import Body, BodyError
+    try:
+        return Body.from_spec(raw)
+    except BodyError as e:
+        raise TaskError(str(e)) from None
+
 
 def _timing(d: dict) -> tuple[float, float]:
     duration = _num(d["duration"], "field 'duration'", positive=True)

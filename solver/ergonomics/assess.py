@@ -78,11 +78,11 @@ def assess(motion: Motion, settings: AssessmentSettings | None = None, data: dic
     settings = settings or AssessmentSettings()
     motions = link_motions(motion.model, motion.q)
     load = external_load(motion, data)
-    strength = _strength(motion, data)
+    population, mean = _population_strength(motion, settings, data)
     return {
         "settings": settings.to_dict(),
-        "population": data["strength"]["population"],
-        **strength,
+        "population": population,
+        **_strength(motion, mean, data),
         "rula": _rula(motion, motions, load, settings, data),
         **_endurance_and_fatigue(motion, settings, data),
         "l5s1": _low_back(motion, motions, load, data),
@@ -92,14 +92,27 @@ def assess(motion: Motion, settings: AssessmentSettings | None = None, data: dic
     }
 
 
-def _fraction_of_strength(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
-    """The population's mean strength in each torque's direction (N m) and |tau| as a fraction of it."""
-    mean = motion.model.torque_limit(motion.tau)
-    return mean, np.abs(motion.tau) / mean
+def _fraction_of_strength(motion: Motion) -> np.ndarray:
+    """|tau| as a fraction of the body's own strength in its direction (its torque limits): the effort that
+    endurance and fatigue depend on."""
+    return np.abs(motion.tau) / motion.model.torque_limit(motion.tau)
 
 
-def _strength(motion: Motion, data: dict) -> dict:
-    mean, _ = _fraction_of_strength(motion)
+def _population_strength(motion: Motion, settings: AssessmentSettings, data: dict) -> tuple[str, np.ndarray]:
+    """Whose strength percent capable is against, and that population's mean strength in each torque's direction
+    (samples, n; N m): the sex of settings.population, else the body's own sex (solver/bodies: the sex's mean,
+    whatever the body's size); a rig that is no body of the family is its own population (its torque limits)."""
+    model = motion.model
+    sex = settings.population or (model.body or {}).get("sex")
+    if sex is None:
+        return data["strength"]["population"], model.torque_limit(motion.tau)
+    from ..bodies import population_strength_limits
+    pos, neg = population_strength_limits(model, sex)
+    return sex, np.where(motion.tau >= 0, pos, neg)
+
+
+def _strength(motion: Motion, mean: np.ndarray, data: dict) -> dict:
+    """Percent capable per sample and DOF against a population of this mean strength (SD a fixed fraction)."""
     pct = percent_capable(motion.tau, mean, data["strength"]["sd_fraction"] * mean)
     min_pct = pct.min(axis=0)
     by_joint = {group: float(min(min_pct[i] for i in members))
@@ -146,7 +159,7 @@ def _endurance_and_fatigue(motion: Motion, settings: AssessmentSettings, data: d
     """Endurance of each DOF's peak effort (Rohmert, Frey-Law), and the motion repeated over the shift through the
     three-compartment model, with Potvin's limit for its duty cycle."""
     times = motion.times
-    _, fraction = _fraction_of_strength(motion)
+    fraction = _fraction_of_strength(motion)
     regions = [joint_region(n, data) for n in motion.model.joint_names]
     f_peak = fraction.max(axis=0)
     roh = rohmert_endurance_min(np.minimum(f_peak, 1.0))
