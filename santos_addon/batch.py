@@ -2,15 +2,16 @@
 """Batch predictions without a window: each task file is solved, keyed onto a new Santos rig and rendered.
 
 One implementation behind three front ends (docs/addon.md, "Batch runs"):
-- `blender --command santos predict TASK.json [...] --out DIR [--render animation|stills|none] [--blend]`
-  (registered with bpy.utils.register_cli_command);
+- `blender --command santos predict TASK.json [...] --out DIR [--render animation|stills|none] [--blend]
+  [--bodies female-5,male-50,male-95]` (registered with bpy.utils.register_cli_command);
 - `blender --background [scene.blend] --python-expr "...batch.run_from_sys_argv()" -- TASK.json --out DIR`;
 - `python tools/santos_batch.py TASK.json --out DIR` with the bpy module (the README's main job).
 
-Per task, in DIR/<task name>/: result.json and result.csv (the solver's), frames/*.png, <task>.mp4 (animation),
-contact_sheet.png (key frames with the colour legend and the total energy burnt in), optionally <task>.blend.
-DIR/summary.csv lists every task. A failing task is reported with its reason and the others still run; the exit
-code is 1 if any failed, 2 for bad arguments.
+Per task, in DIR/<task name>/ (per task and body, DIR/<task name>/<body>/, for --bodies or a task's "bodies"):
+result.json and result.csv (the solver's), frames/*.png, <task>.mp4 (animation), contact_sheet.png (key frames
+with the colour legend and the total energy burnt in), optionally <task>.blend. DIR/summary.csv has a row per
+task and body, with the body's sex, stature and mass. A failing task is reported with its reason and the others
+still run; the exit code is 1 if any failed, 2 for bad arguments.
 """
 from __future__ import annotations
 
@@ -30,6 +31,7 @@ from mathutils import Vector
 from ..solver.fileio import atomic_write_text
 from ..solver.task import Task, TaskError
 from . import job as jobs
+from .bodyrig import Body, BodyError, parse_bodies, rig_file_for
 from .build import HEAT_PROP, build_rig, heat_material
 from .colormap import heat_rgb
 from .keying import apply_result, frames_for, rigmap_of
@@ -53,6 +55,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--engine", choices=sorted(ENGINES), default="workbench")
     ap.add_argument("--resolution", type=int, nargs=2, default=(960, 720), metavar=("W", "H"))
     ap.add_argument("--blend", action="store_true", help="also save each task's scene as a .blend")
+    ap.add_argument("--bodies", help="predict every task for each of these bodies, e.g. female-5,male-50,male-95 "
+                                     "(default: the task's own body or bodies, else the Santos rig)")
     return ap
 
 
@@ -105,10 +109,11 @@ def _arrow(name: str, tail: Vector, direction: Vector, length: float, mat, colou
     return _mesh_object(name, verts, faces, mat, colour)
 
 
-def setup_task_scene(task: Task, result: dict) -> bpy.types.Object:
-    """A Santos rig with the task's targets, path and hand load in the panel and as visible markers. The loads
-    come from the result, as the solver bound them (solver/bind.py): the hand's, in world axes, fill the panel."""
-    ob = build_rig(bpy.context, None, name="Santos")
+def setup_task_scene(task: Task, result: dict, rig_path: Path | None = None) -> bpy.types.Object:
+    """A Santos rig (from `rig_path`, e.g. a body's rig file; default the bundled rig) with the task's targets, path
+    and hand load in the panel and as visible markers. The loads come from the result, as the solver bound them
+    (solver/bind.py): the hand's, in world axes, fill the panel."""
+    ob = build_rig(bpy.context, rig_path, name="Santos")
     st = ob.santos
     st.task_name = task.name
     st.duration, st.time_step = task.duration, task.time_step
@@ -382,46 +387,67 @@ def _solve(task: dict, folder: Path, log) -> dict:
     return job.result()
 
 
-def _read_task(path: Path) -> tuple[Task, dict]:
-    """The task file, validated by the solver's schema, and the document to send to the solver (its rig path made
-    absolute, since the solver runs in another folder). Raises RuntimeError naming the problem."""
+def _read_task(path: Path) -> Task:
+    """The task file, validated by the solver's schema. Raises RuntimeError naming the problem."""
     try:
-        task = Task.from_file(path)
+        return Task.from_file(path)
     except TaskError as e:
         raise RuntimeError(str(e)) from None
-    doc = task.to_dict()
-    if task.model is not None:
-        doc["model"] = str(task.rig_path().resolve())
-    return task, doc
+
+
+SUMMARY_FIELDS = ("task", "body", "sex", "stature_m", "mass_kg", "status", "energy_J", "peak_torque_pct", "peak_joint",
+                  "min_capable_pct", "min_capable_joint", "rula_max", "rula_action_level", "l5s1_peak_N", "time_s",
+                  "reason")
+
+
+def _runs(task_paths: list[str], bodies: list[Body] | None) -> list[tuple[Path, Task | None, Body | None, str]]:
+    """(task file, task or None if unreadable, body or None, reason) for every task and body to run."""
+    out = []
+    for tp in task_paths:
+        path = Path(tp).resolve()
+        try:
+            task = _read_task(path)
+        except RuntimeError as e:
+            out.append((path, None, None, str(e)))
+            continue
+        for body in (bodies or task.bodies or [task.body]):
+            out.append((path, task, body, ""))
+    return out
 
 
 def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", engine: str = "workbench",
-              resolution: tuple[int, int] = (960, 720), save_blend: bool = False, log=print) -> int:
-    """Predict, key and render each task; returns 0 if all succeeded, else 1. Writes OUT/summary.csv."""
+              resolution: tuple[int, int] = (960, 720), save_blend: bool = False, log=print,
+              bodies: list[Body] | None = None) -> int:
+    """Predict, key and render each task (for each body: `bodies`, else the task's own); returns 0 if all
+    succeeded, else 1. Writes OUT/summary.csv, a row per task and body."""
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     start_file = bpy.data.filepath
     rows = []
-    for i, tp in enumerate(task_paths, 1):
-        path = Path(tp).resolve()
+    runs = _runs(task_paths, bodies)
+    for i, (path, task, body, reason) in enumerate(runs, 1):
         t0 = time.time()
-        row = {"task": path.stem, "status": "failed", "energy_J": "", "peak_torque_pct": "", "peak_joint": "",
-               "min_capable_pct": "", "min_capable_joint": "", "rula_max": "", "rula_action_level": "",
-               "l5s1_peak_N": "", "time_s": "", "reason": ""}
-        log(f"[{i}/{len(task_paths)}] {path.name}")
+        row = dict.fromkeys(SUMMARY_FIELDS, "")
+        row.update(task=path.stem, status="failed")
+        if body is not None:
+            row.update(body=body.name, sex=body.sex, stature_m=f"{body.stature:.4f}", mass_kg=f"{body.mass:.2f}")
+        log(f"[{i}/{len(runs)}] {path.name}" + (f" for {body.name}" if body is not None else ""))
         try:
-            task, doc = _read_task(path)
+            if task is None:
+                raise RuntimeError(reason)
             name = jobs.safe_name(task.name)
             row["task"] = name
-            folder = out / name
-            folder.mkdir(exist_ok=True)
+            folder = out / name if body is None else out / name / jobs.safe_name(body.name)
+            folder.mkdir(parents=True, exist_ok=True)
+            doc = _solver_document(task, body)
             if start_file:
                 bpy.ops.wm.open_mainfile(filepath=start_file)
             else:
                 bpy.ops.wm.read_homefile(use_empty=True)
             scene = bpy.context.scene
             result = _solve(doc, folder, log)
-            ob = setup_task_scene(task, result)
+            rig = rig_file_for(body, folder / ".job") if body is not None else None
+            ob = setup_task_scene(task, result, rig)
             apply_result(ob, result, scene)
             arrow = add_load_arrow(ob)
             energy = float(result["metabolic"]["total_J"])
@@ -440,7 +466,8 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
                 if arrow is not None:
                     markers.append(_grip_world(ob) + 0.3 * Vector(ob.santos.force).normalized())
                 frame_camera(scene, ob, np.asarray(result["times"]), markers)
-                caption = add_legend(scene, f"{name}: total metabolic energy {energy:.1f} J")
+                who = f" ({body.name})" if body is not None else ""
+                caption = add_legend(scene, f"{name}{who}: total metabolic energy {energy:.1f} J")
                 render_outputs(scene, ob, result, folder, render, caption, log)
             if save_blend:
                 bpy.ops.wm.save_as_mainfile(filepath=str(folder / f"{name}.blend"), copy=True)
@@ -453,18 +480,29 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
         rows.append(row)
     _write_summary(out / "summary.csv", rows)
     log("")
-    log(f"{'task':<24} {'status':<7} {'energy J':>9} {'peak %':>7} {'capable %':>9} {'RULA':>4} {'L5/S1 N':>8} "
-        f"{'time s':>7}  peak joint / reason")
+    log(f"{'task':<24} {'body':<10} {'status':<7} {'energy J':>9} {'peak %':>7} {'capable %':>9} {'RULA':>4} "
+        f"{'L5/S1 N':>8} {'time s':>7}  peak joint / reason")
     for r in rows:
-        log(f"{r['task']:<24} {r['status']:<7} {r['energy_J']:>9} {r['peak_torque_pct']:>7} {r['min_capable_pct']:>9} "
-            f"{r['rula_max']:>4} {r['l5s1_peak_N']:>8} {r['time_s']:>7}  {r['peak_joint'] or r['reason']}")
+        log(f"{r['task']:<24} {r['body'] or '-':<10} {r['status']:<7} {r['energy_J']:>9} {r['peak_torque_pct']:>7} "
+            f"{r['min_capable_pct']:>9} {r['rula_max']:>4} {r['l5s1_peak_N']:>8} {r['time_s']:>7}  "
+            f"{r['peak_joint'] or r['reason']}")
     log(f"summary: {out / 'summary.csv'}")
     return 0 if all(r["status"] == "ok" for r in rows) else 1
 
 
+def _solver_document(task: Task, body: Body | None) -> dict:
+    """The task document the solver process gets: for one body, or with its rig path made absolute."""
+    if body is not None:
+        return task.for_body(body).to_dict()
+    doc = task.to_dict()
+    if task.model is not None:
+        doc["model"] = str(task.rig_path().resolve())
+    return doc
+
+
 def _write_summary(path: Path, rows: list[dict]) -> None:
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["task"], lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=list(SUMMARY_FIELDS), lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
     atomic_write_text(path, buf.getvalue())
@@ -478,8 +516,13 @@ def main(argv: list[str]) -> int:
         args = parser().parse_args(argv)
     except SystemExit as e:
         return 2 if e.code else 0
+    try:
+        bodies = parse_bodies(args.bodies) if args.bodies else None
+    except BodyError as e:
+        print(f"santos: {e}", file=sys.stderr)
+        return 2
     return run_batch(args.tasks, args.out, args.render, args.engine, tuple(args.resolution), args.blend,
-                     log=lambda s: print(s, flush=True))
+                     log=lambda s: print(s, flush=True), bodies=bodies)
 
 
 def run_from_sys_argv() -> None:

@@ -3,18 +3,21 @@
 for scripts), cancel, load a result file."""
 from __future__ import annotations
 
+import json
 import tempfile
 import uuid
 from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import FloatProperty, StringProperty
+from bpy.props import EnumProperty, FloatProperty, StringProperty
 from mathutils import Vector
 
 from . import job as jobs
 from .build import build_rig
 from .keying import ResultMismatch, apply_result, rigmap_of
+from .bodyrig import Body, BodyError, rig_file_for
+from .props import BODY_KINDS
 from .rigmap import RigMapError, from_blender
 from .taskfile import Target, TaskSettings, build_task, problems
 
@@ -80,7 +83,7 @@ def task_settings(ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph | None = 
         path_points=path_points, path_times=(round(st.path_start, 6), round(st.path_end, 6)), mass=st.mass, force=force,
         moment=moment, objective=st.objective, control_points=st.control_points, tolerance=round(st.tolerance, 9),
         rest_to_rest=st.rest_to_rest, multistart=st.multistart, max_iterations=st.max_iterations,
-        rig=st.rig_file or None)
+        rig=None if st.body_name else st.rig_file or None, body=built_body(ob))
 
 
 def _polyline_order(me: bpy.types.Mesh) -> list[int]:
@@ -101,6 +104,11 @@ def _polyline_order(me: bpy.types.Mesh) -> list[int]:
         prev = order[-1]
         order.append(nxt[0])
     return order
+
+
+def built_body(ob: bpy.types.Object) -> dict | None:
+    """The task-file form of the body the armature was built for (None for a plain rig file)."""
+    return json.loads(ob.santos.body_spec) if ob.santos.body_spec else None
 
 
 def rig_by_id(rig_id: str) -> bpy.types.Object | None:
@@ -163,8 +171,73 @@ def task_problems(ob: bpy.types.Object, context: bpy.types.Context) -> list[str]
 
 # ---------------------------------------------------------------------------------------------------------
 
+def body_of(kind: str, sex: str, percentile: float, stature: float, mass: float) -> Body | None:
+    """The body of the family these settings name (None for 'RIG'); raises BodyError with the valid range."""
+    if kind == 'RIG':
+        return None
+    if kind == 'PERCENTILE':
+        return Body.make(sex, percentile=round(percentile, 3))
+    return Body.make(sex, stature=round(stature, 4), mass=round(mass, 3))
+
+
+def build_body_rig(context: bpy.types.Context, body: Body | None, rig_file: str | None = None,
+                   name: str = "Santos") -> bpy.types.Object:
+    """A new Santos armature for `body` (its rig file written into the add-on's user folder), or from `rig_file`
+    (default: the bundled rig) when body is None; its body settings filled in."""
+    path = rig_file_for(body, user_folder("bodies")) if body is not None else rig_file
+    ob = build_rig(context, path, name=name)
+    st = ob.santos
+    st.body_name = body.name if body is not None else ""
+    st.body_spec = json.dumps(body.spec()) if body is not None else ""
+    if body is not None:
+        st.body_kind = 'PERCENTILE' if body.percentile is not None else 'SIZE'
+        st.body_sex = body.sex
+        if body.percentile is not None:
+            st.body_percentile = body.percentile
+        st.body_stature, st.body_mass = body.stature, body.mass
+    return ob
+
+
+def _copy_settings(src: bpy.types.PropertyGroup, dst: bpy.types.PropertyGroup, skip: set[str]) -> None:
+    """Copy every editable property of one property group to another (collections item by item)."""
+    for prop in src.bl_rna.properties:
+        key = prop.identifier
+        if key in skip or key == "rna_type" or prop.is_readonly and prop.type != 'COLLECTION':
+            continue
+        if prop.type == 'COLLECTION':
+            target = getattr(dst, key)
+            target.clear()
+            for item in getattr(src, key):
+                _copy_settings(item, target.add(), set())
+        else:
+            setattr(dst, key, getattr(src, key))
+
+
+RESULT_FIELDS = {"result_text", "total_J", "status", "wall_time", "iterations", "peaks", "has_ergonomics", "capable",
+                 "rula_max", "rula_action_level", "l5s1_peak_N", "l5s1_band", "last_error"}
+
+
+def rebuild_for_body(context: bpy.types.Context, ob: bpy.types.Object, body: Body | None) -> bpy.types.Object:
+    """Rebuild the armature `ob` and its body meshes for `body` (None: the bundled rig), in place: same name,
+    transform and rig id, its targets, path, loads and settings kept; its result, which was another body's, not."""
+    name, matrix = ob.name, ob.matrix_world.copy()
+    context.scene.cursor.location = matrix.translation
+    new = build_body_rig(context, body, name=name + " (rebuilt)")
+    _copy_settings(ob.santos, new.santos, RESULT_FIELDS | {"is_rig", "rig_file", "body_name", "body_spec", "body_kind",
+                                                           "body_sex", "body_percentile", "body_stature", "body_mass"})
+    new.matrix_world = matrix
+    for child in [c for c in bpy.data.objects if c.parent == ob]:
+        bpy.data.objects.remove(child)
+    bpy.data.objects.remove(ob)
+    new.name = name
+    context.view_layer.objects.active = new
+    new.select_set(True)
+    return new
+
+
 class SANTOS_OT_add_rig(bpy.types.Operator):
-    """Add the Santos digital human (21 DOF, waist to right hand) at the 3D cursor"""
+    """Add the Santos digital human (21 DOF, waist to right hand) at the 3D cursor, as the bundled rig or as a body
+    of the family (a sex and a percentile, or a stature and mass)"""
 
     bl_idname = "santos.add_rig"
     bl_label = "Santos Rig"
@@ -172,11 +245,41 @@ class SANTOS_OT_add_rig(bpy.types.Operator):
 
     rig_file: StringProperty(name="Rig file", subtype='FILE_PATH', default="",
                              description="A santos-rig/1 file (empty: the bundled Santos)")
+    body: EnumProperty(name="Body", default='RIG', items=BODY_KINDS)
+    sex: EnumProperty(name="Sex", default='female', items=[('female', "Female", ""), ('male', "Male", "")])
+    percentile: FloatProperty(name="Percentile", min=1.0, max=99.0, default=50.0, precision=0)
+    stature: FloatProperty(name="Stature", unit='LENGTH', min=1.2, max=2.2, default=1.75, precision=3)
+    mass: FloatProperty(name="Mass", unit='MASS', min=30.0, max=200.0, default=75.0, precision=1)
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         try:
-            build_rig(context, self.rig_file or None)
-        except RigMapError as e:
+            body = body_of(self.body, self.sex, self.percentile, self.stature, self.mass)
+            build_body_rig(context, body, self.rig_file or None)
+        except (RigMapError, BodyError) as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        return {'FINISHED'}
+
+
+class SANTOS_OT_set_body(bpy.types.Operator):
+    """Rebuild the selected Santos rig for the body set in the panel, keeping its targets, loads and settings"""
+
+    bl_idname = "santos.set_body"
+    bl_label = "Apply Body"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return santos_armature(context) is not None and not context.window_manager.santos_running
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        ob = santos_armature(context)
+        st = ob.santos
+        try:
+            body = body_of(st.body_kind, st.body_sex, st.body_percentile, st.body_stature, st.body_mass)
+            rebuild_for_body(context, ob, body)
+        except (RigMapError, BodyError) as e:
+            st.last_error = str(e)
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
         return {'FINISHED'}
@@ -379,7 +482,7 @@ def _add_menu(self: bpy.types.Menu, context: bpy.types.Context) -> None:
     self.layout.operator(SANTOS_OT_add_rig.bl_idname, icon='OUTLINER_OB_ARMATURE')
 
 
-_classes = (SANTOS_OT_add_rig, SANTOS_OT_add_target, SANTOS_OT_remove_target, SANTOS_OT_predict,
+_classes = (SANTOS_OT_add_rig, SANTOS_OT_set_body, SANTOS_OT_add_target, SANTOS_OT_remove_target, SANTOS_OT_predict,
             SANTOS_OT_cancel, SANTOS_OT_load_result)
 _register, _unregister = bpy.utils.register_classes_factory(_classes)
 

@@ -11,6 +11,13 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        IntProperty, PointerProperty, StringProperty)
 
 
+BODY_KINDS = [
+    ('RIG', "Santos rig", "The rig file as it is (the bundled Santos: a 50th-percentile man, 1.75 m, 75 kg)"),
+    ('PERCENTILE', "Sex and percentile", "A body of the family at a stature and mass percentile of its sex"),
+    ('SIZE', "Sex, stature and mass", "A body of the family of a given stature and mass"),
+]
+
+
 def _is_empty(_self: bpy.types.PropertyGroup, ob: bpy.types.Object) -> bool:
     return ob.type == 'EMPTY'
 
@@ -61,6 +68,16 @@ class SANTOS_PG_task(bpy.types.PropertyGroup):
     rig_id: StringProperty(name="Rig id", options={'HIDDEN'},
                            description="Identifies the rig while a prediction runs, whatever it is renamed to")
     rig_file: StringProperty(name="Rig file", subtype='FILE_PATH', description="Model the armature was built from")
+    # ---- the body (a body of the family, solver/bodies; 'RIG': the rig file as it is) -------------------
+    body_kind: EnumProperty(name="Body", default='RIG', items=BODY_KINDS,
+                            description="Which body the rig has; Apply Body rebuilds it")
+    body_sex: EnumProperty(name="Sex", default='female', items=[('female', "Female", ""), ('male', "Male", "")])
+    body_percentile: FloatProperty(name="Percentile", min=1.0, max=99.0, default=50.0, precision=0,
+                                   description="Stature and mass percentile of the sex (5, 50, 95: NHANES presets)")
+    body_stature: FloatProperty(name="Stature", unit='LENGTH', min=1.2, max=2.2, default=1.75, precision=3)
+    body_mass: FloatProperty(name="Mass", unit='MASS', min=30.0, max=200.0, default=75.0, precision=1)
+    body_name: StringProperty(name="Built body", description="The body the armature was built for")
+    body_spec: StringProperty(options={'HIDDEN'}, description="The built body as the task file gives it (JSON)")
     task_name: StringProperty(name="Task", default="task", description="Name of the task and its action")
     targets: CollectionProperty(type=SANTOS_PG_target)
     active_target: IntProperty(default=0)

@@ -41,6 +41,7 @@ class TaskSettings:
     multistart: int = 1
     max_iterations: int = 3000
     rig: str | None = None            # rig file path; None: the solver's default
+    body: dict | None = None          # a body of the family (the task file's "body"), instead of a rig file
 
 
 def _finite(v: object) -> bool:
@@ -127,6 +128,7 @@ def build_task(s: TaskSettings) -> dict:
         "name": s.name,
         "description": "set up in Blender with the Santos Ergonomics add-on",
         "model": s.rig,
+        **({"body": s.body} if s.body is not None else {}),
         "duration": float(s.duration),
         "time_step": float(s.time_step),
         "waypoints": [{"time": float(t.time), "position": [float(x) for x in t.position]} for t in placed],

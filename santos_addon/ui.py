@@ -71,6 +71,26 @@ class SANTOS_PT_main(_Panel, bpy.types.Panel):
                 box.label(text=line)
 
 
+class SANTOS_PT_body(_RigPanel, bpy.types.Panel):
+    bl_label = "Body"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        st = santos_armature(context).santos
+        layout.label(text=f"Built for: {st.body_name or 'the Santos rig (man, 1.75 m, 75 kg)'}", icon='ARMATURE_DATA')
+        layout.prop(st, "body_kind", text="")
+        if st.body_kind != 'RIG':
+            row = layout.row()
+            row.prop(st, "body_sex", expand=True)
+            col = layout.column(align=True)
+            if st.body_kind == 'PERCENTILE':
+                col.prop(st, "body_percentile")
+            else:
+                col.prop(st, "body_stature")
+                col.prop(st, "body_mass")
+        layout.operator("santos.set_body", icon='FILE_REFRESH')
+
+
 class SANTOS_PT_task(_RigPanel, bpy.types.Panel):
     bl_label = "Task"
 
@@ -180,5 +200,5 @@ def _wrap(text: str, width: int) -> list[str]:
     return lines + ([cur] if cur else [])
 
 
-_classes = (SANTOS_UL_targets, SANTOS_PT_main, SANTOS_PT_task, SANTOS_PT_options, SANTOS_PT_result, SANTOS_PT_heat)
+_classes = (SANTOS_UL_targets, SANTOS_PT_main, SANTOS_PT_body, SANTOS_PT_task, SANTOS_PT_options, SANTOS_PT_result, SANTOS_PT_heat)
 register, unregister = bpy.utils.register_classes_factory(_classes)

@@ -108,6 +108,9 @@ def cmd_predict(args: argparse.Namespace) -> int:
         task, model = _load(args.task)
     except (TaskError, RigError) as e:
         return _error("invalid_task", str(e), EXIT_INVALID, quiet)
+    if task.bodies:
+        return _error("invalid_task", f"the task lists {len(task.bodies)} bodies: predict it for each with the batch "
+                      "(blender --command santos predict), or give it one 'body'", EXIT_INVALID, quiet)
     warm = None
     if args.warm_start:
         try:

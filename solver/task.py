@@ -174,6 +174,7 @@ class Task:
     assessment: AssessmentSettings = field(default_factory=AssessmentSettings)
     model: str | None = None
     body: Any = None                   # a solver.bodies.Body, or None for the rig file (`model`)
+    bodies: tuple = ()                 # Bodies to predict the task for, each in turn (the batch)
     description: str = ""
     source: Path | None = None
 
@@ -182,6 +183,11 @@ class Task:
     def times(self) -> np.ndarray:
         """The output grid: 0, time_step, ..., duration (s)."""
         return np.linspace(0.0, self.duration, int(round(self.duration / self.time_step)) + 1)
+
+    def for_body(self, body: Any) -> Task:
+        """This task for one body of the family (its rig file and other bodies dropped)."""
+        from dataclasses import replace
+        return replace(self, body=body, bodies=(), model=None)
 
     def rig_path(self) -> Path | None:
         """The rig file to use: `model` relative to the task file's folder, or None for the default rig."""
@@ -216,8 +222,8 @@ class Task:
     def from_dict(cls, d: Any, source: Path | None = None) -> Task:
         """Validate a task document (the parsed JSON) and build a Task. `source`: the file it came from, against
         whose folder a relative `model` path is resolved."""
-        top = {"schema", "name", "description", "model", "body", "duration", "time_step", "waypoints", "path",
-               "loads", "initial_posture", "options", "assessment"}
+        top = {"schema", "name", "description", "model", "body", "bodies", "duration", "time_step", "waypoints",
+               "path", "loads", "initial_posture", "options", "assessment"}
         d = _obj(d, "task", top, {"schema", "duration", "waypoints"})
         if d["schema"] != SCHEMA:
             raise TaskError(f"field 'schema' must be {SCHEMA!r}, got {json.dumps(d['schema'])}")
@@ -233,12 +239,18 @@ class Task:
         body = _body(d.get("body"))
         if body is not None and model is not None:
             raise TaskError("give either 'body' (a body of the family) or 'model' (a rig file), not both")
+        raw_bodies = d.get("bodies", [])
+        if not isinstance(raw_bodies, list):
+            raise TaskError("field 'bodies' must be a list of bodies (preset names or objects)")
+        bodies = tuple(_body(b, f"bodies[{i}]") for i, b in enumerate(raw_bodies))
+        if bodies and (body is not None or model is not None):
+            raise TaskError("give 'bodies' (each predicted in turn) without 'body' or 'model'")
         duration, dt = _timing(d)
         return cls(name=name, duration=duration, time_step=dt, waypoints=_waypoints(d["waypoints"], duration),
                    path=_path(d.get("path"), duration), loads=_loads(d.get("loads", [])),
                    initial_posture=_posture(d.get("initial_posture")), options=_options(d.get("options", {})),
                    assessment=AssessmentSettings.from_dict(d.get("assessment"), duration), model=model,
-                   body=body, description=description, source=source)
+                   body=body, bodies=bodies, description=description, source=source)
 
     def to_dict(self) -> dict:
         """The task as a JSON-ready document (the form from_dict reads)."""
@@ -248,6 +260,8 @@ class Task:
         d["model"] = self.model
         if self.body is not None:
             d["body"] = self.body.spec()
+        if self.bodies:
+            d["bodies"] = [b.spec() for b in self.bodies]
         d["duration"] = self.duration
         d["time_step"] = self.time_step
         d["waypoints"] = [{"time": w.time, "position": list(w.position),
@@ -270,14 +284,14 @@ class Task:
 # The parts of a task document
 # ---------------------------------------------------------------------------------------------------------
 
-def _body(raw: Any) -> Any:
+def _body(raw: Any, where: str = "") -> Any:
     if raw is None:
         return None
     from .bodies import Body, BodyError
     try:
         return Body.from_spec(raw)
     except BodyError as e:
-        raise TaskError(str(e)) from None
+        raise TaskError(f"{where}: {e}" if where else str(e)) from None
 
 
 def _timing(d: dict) -> tuple[float, float]:

@@ -505,3 +505,81 @@ def test_the_demo_script_runs_the_batch_from_the_source_tree(tmp_path):
     result = json.loads((tmp_path / "lever_pull_10N" / "result.json").read_text())
     assert result["metabolic"]["total_J"] == pytest.approx(200.82, rel=0.005) and result["ergonomics"]
     assert (tmp_path / "summary.csv").read_text().splitlines()[1].startswith("lever_pull_10N,ok,")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Bodies of the family
+# ---------------------------------------------------------------------------------------------------------
+
+def _pose_matches_fk(ob, santos, body_model, rng_seed: int = 4) -> float:
+    """Set a random posture through the channels; the largest distance (m) of a bone head or the grip from the
+    solver's FK of `body_model`."""
+    rm = addon(santos, "keying").rigmap_of(ob)
+    q = np.random.default_rng(rng_seed).uniform(body_model.lower, body_model.upper)
+    for c in rm.channels:
+        pb = ob.pose.bones[c.bone]
+        e = list(pb.rotation_euler)
+        e[c.axis] = c.sign * q[c.index]
+        pb.rotation_euler = e
+    bpy.context.view_layer.update()
+    centres = joint_centres(body_model, q)[0]
+    worst = max((ob.matrix_world @ ob.pose.bones[c.bone].matrix.translation
+                 - world(ob, santos, centres[c.index])).length for c in rm.channels)
+    grip = ob.matrix_world @ ob.pose.bones[rm.grip_bone].matrix @ Vector(rm.grip_local)
+    return max(worst, (grip - world(ob, santos, end_effector_position(body_model, q))).length)
+
+
+def test_a_5th_percentile_woman_rig_matches_the_solvers_body(santos, scene):
+    from solver.bodies import body_model
+    bpy.context.scene.cursor.location = (0.2, 0.1, 0.0)
+    assert bpy.ops.santos.add_rig(body='PERCENTILE', sex='female', percentile=5.0) == {'FINISHED'}
+    ob = bpy.context.active_object
+    st = ob.santos
+    assert st.body_name == "female-5" and json.loads(st.body_spec) == {"sex": "female", "percentile": 5.0}
+    assert _pose_matches_fk(ob, santos, body_model("female", percentile=5)) < 1e-3
+    heads = [ob.pose.bones[b].head.z for b in ("upper_arm", "hand")]
+    assert heads[0] - heads[1] < 0.52                 # her upper arm and forearm: 0.240 + 0.230 m
+    seg = next(c for c in ob.children if c.get("santos_segment") == "right_upper_arm")
+    # the body mesh is built to her size too: a capsule of her upper arm's length (0.2401 m) plus its two caps
+    assert seg.dimensions.y == pytest.approx(0.2401 + seg.dimensions.x, abs=1e-3)
+
+
+def test_changing_the_body_rebuilds_the_rig_and_keeps_the_task(santos, scene):
+    from solver.bodies import body_model
+    ob = add_santos(santos)
+    empties = set_targets(ob, santos, mass=2.0, name="reach for all")
+    ob.santos.objective, ob.santos.control_points, ob.santos.force = 'effort', 7, (0.0, 5.0, 0.0)
+    rig_id, name = ob.santos.rig_id, ob.name
+    st = ob.santos
+    st.body_kind, st.body_sex, st.body_percentile = 'PERCENTILE', 'male', 95.0
+    assert bpy.ops.santos.set_body() == {'FINISHED'}
+    new = bpy.context.active_object
+    assert new.name == name and new.santos.rig_id == rig_id and name in bpy.data.objects
+    st = new.santos
+    assert st.body_name == "male-95" and [t.object for t in st.targets] == empties
+    assert (st.mass, st.objective, st.control_points, st.task_name) == (2.0, 'effort', 7, "reach for all")
+    assert tuple(st.force) == pytest.approx((0.0, 5.0, 0.0))
+    assert len([c for c in bpy.data.objects if c.parent == new]) == len(addon(santos, "keying").rigmap_of(new).segments)
+    assert _pose_matches_fk(new, santos, body_model("male", percentile=95)) < 1e-3
+    task = addon(santos, "taskfile").build_task(addon(santos, "ops").task_settings(new))
+    assert task["body"] == {"sex": "male", "percentile": 95.0} and task["model"] is None
+    st.body_kind = 'SIZE'
+    st.body_stature, st.body_mass = 2.1, 80.0
+    with pytest.raises(RuntimeError, match="stature 2.1 m is outside what the male population tables support"):
+        bpy.ops.santos.set_body()                                 # refused, the rig unchanged
+    assert bpy.context.active_object == new and new.santos.body_name == "male-95"
+
+
+def test_batch_predicts_each_task_for_each_body(santos, tmp_path):
+    import csv
+    batch = addon(santos, "batch")
+    bodies = addon(santos, "bodyrig").parse_bodies("female-5")
+    code = batch.run_batch([str(ROOT / "solver" / "examples" / "lever_pull_10N.json")], str(tmp_path), render="none",
+                           log=lambda s: None, bodies=bodies)
+    assert code == 0
+    result = json.loads((tmp_path / "lever_pull_10N" / "female-5" / "result.json").read_text())
+    assert result["model"]["body_name"] == "female-5" and result["ergonomics"]["population"] == "female"
+    rows = list(csv.DictReader((tmp_path / "summary.csv").open()))
+    assert [(r["task"], r["body"], r["sex"], r["stature_m"], r["mass_kg"], r["status"]) for r in rows] == \
+        [("lever_pull_10N", "female-5", "female", "1.5144", "50.84", "ok")]
+    assert batch.main(["predict", "x.json", "--out", str(tmp_path), "--bodies", "robot-3"]) == 2
