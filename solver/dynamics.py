@@ -21,6 +21,7 @@ import numpy as np
 from .cache import cached
 from .kinematics import as_joint_array, dh_transform, forward_kinematics, frames_sx
 from .model import Model
+from .params import View, layout, symbolic, values
 
 __all__ = [
     "Load", "LOAD_PARAMS", "inverse_dynamics", "inverse_dynamics_sx", "inverse_dynamics_function",
@@ -116,24 +117,25 @@ def load_wrenches(model: Model, loads: Sequence[Load], q: Any) -> tuple[np.ndarr
     return forces, moments
 
 
-def inverse_dynamics_sx(model: Model, q: Any, qd: Any, qdd: Any, structure: Sequence[tuple[int, str]] = (),
+def inverse_dynamics_sx(view: View, q: Any, qd: Any, qdd: Any, structure: Sequence[tuple[int, str]] = (),
                         params: Any = None, stiffness: Any = 1.0, gravity: bool = True) -> Any:
     """Symbolic joint torques (n x 1) by recursive Newton-Euler in link frames.
 
-    q, qd, qdd: n x 1 symbols or expressions; structure: (link, frame) per load; params: 10 x len(structure)
-    load parameters (see load_parameters); stiffness: factor on the spring term K (q - qN).
+    view: the model's numbers (params.symbolic or params.numeric); q, qd, qdd: n x 1 symbols or expressions;
+    structure: (link, frame) per load; params: 10 x len(structure) load parameters (see load_parameters);
+    stiffness: factor on the spring term K (q - qN).
     """
-    n = model.n_dof
+    n = view.n_dof
     z = ca.DM([0.0, 0.0, 1.0])
-    Rbase = ca.DM(model.base[:3, :3])
-    g0 = Rbase.T @ ca.DM(model.gravity) if gravity else ca.DM.zeros(3)
+    Rbase = ca.DM(view.base[:3, :3])
+    g0 = Rbase.T @ ca.DM(view.gravity) if gravity else ca.DM.zeros(3)
     w, wd, acc = ca.DM.zeros(3), ca.DM.zeros(3), -g0          # gravity as an upward base acceleration
     R0 = Rbase                                                # root rotation of the current frame
     Rs, rs, ws, wds, accs, R0s = [], [], [], [], [], []
     for i in range(n):
-        theta_offset, d, a, alpha = model.dh[i]
-        R = dh_transform(q[i] + theta_offset, d, a, alpha)[:3, :3]
-        r = ca.DM([a, d * math.sin(alpha), d * math.cos(alpha)])  # origin i-1 -> i, in frame i
+        d, a, alpha = view.d[i], view.a[i], view.alpha[i]
+        R = dh_transform(q[i] + view.theta_offset[i], d, a, alpha)[:3, :3]
+        r = ca.vertcat(a, d * math.sin(alpha), d * math.cos(alpha))  # origin i-1 -> i, in frame i
         wd = R.T @ (wd + z * qdd[i] + ca.cross(w, z * qd[i]))
         w = R.T @ (w + z * qd[i])
         acc = R.T @ acc + ca.cross(wd, r) + ca.cross(w, ca.cross(w, r))
@@ -156,8 +158,7 @@ def inverse_dynamics_sx(model: Model, q: Any, qd: Any, qdd: Any, structure: Sequ
     tau = [None] * n
     f_next, n_next, R_next = ca.SX.zeros(3), ca.SX.zeros(3), ca.DM.eye(3)
     for i in reversed(range(n)):
-        link = model.links[i]
-        m, c, I = link.mass, ca.DM(link.com), ca.DM(link.inertia)
+        m, c, I = view.mass[i], view.com[i], view.inertia[i]
         ac = accs[i] + ca.cross(wds[i], c) + ca.cross(ws[i], ca.cross(ws[i], c))
         Rf = R_next @ f_next
         f = Rf + m * ac - f_ext[i]
@@ -166,21 +167,23 @@ def inverse_dynamics_sx(model: Model, q: Any, qd: Any, qdd: Any, structure: Sequ
         tau[i] = ca.dot(nm, Rs[i].T @ z)
         f_next, n_next, R_next = f, nm, Rs[i]
     out = ca.vertcat(*tau)
-    spring = ca.DM(model.stiffness) * (q - ca.DM(model.neutral))
+    spring = ca.DM(view.stiffness) * (q - ca.DM(view.neutral))
     return out + stiffness * spring
 
 
 def inverse_dynamics_function(model: Model, structure: tuple[tuple[int, str], ...] = ()) -> ca.Function:
-    """Cached casadi.Function (q, qd, qdd, loads, stiffness) -> tau for one load structure."""
+    """Cached casadi.Function (q, qd, qdd, loads, stiffness, body) -> tau for one load structure, shared by every
+    model of the layout (body: params.values(model))."""
     def build() -> ca.Function:
+        view, body = symbolic(model)
         n = model.n_dof
         q, qd, qdd = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("qdd", n)
         P = ca.SX.sym("loads", LOAD_PARAMS, len(structure))
         s = ca.SX.sym("stiffness")
-        tau = inverse_dynamics_sx(model, q, qd, qdd, structure, P, s)
-        return ca.Function("inverse_dynamics", [q, qd, qdd, P, s], [tau],
-                           ["q", "qd", "qdd", "loads", "stiffness"], ["tau"])
-    return cached(model.fingerprint, ("rnea", structure), build)
+        tau = inverse_dynamics_sx(view, q, qd, qdd, structure, P, s)
+        return ca.Function("inverse_dynamics", [q, qd, qdd, P, s, body], [tau],
+                           ["q", "qd", "qdd", "loads", "stiffness", "body"], ["tau"])
+    return cached(layout(model).key, ("rnea", structure), build)
 
 
 def as_states(model: Model, q: Any, qd: Any, qdd: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
@@ -204,17 +207,18 @@ def inverse_dynamics(model: Model, q: Any, qd: Any, qdd: Any, loads: Sequence[Lo
     f = inverse_dynamics_function(model, load_structure(model, loads))
     if q2.shape[0] > 1:
         f = f.map(q2.shape[0])
-    tau = np.array(f(q2.T, qd2.T, qdd2.T, load_parameters(loads), 1.0 if stiffness else 0.0)).T
+    tau = np.array(f(q2.T, qd2.T, qdd2.T, load_parameters(loads), 1.0 if stiffness else 0.0, values(model))).T
     return tau[0] if single else tau
 
 
 def _mass_matrix_function(model: Model) -> ca.Function:
     def build() -> ca.Function:
+        view, body = symbolic(model)
         n = model.n_dof
         q, qdd = ca.SX.sym("q", n), ca.SX.sym("qdd", n)
-        tau = inverse_dynamics_sx(model, q, ca.SX.zeros(n), qdd, stiffness=0.0, gravity=False)
-        return ca.Function("mass_matrix", [q], [ca.jacobian(tau, qdd)], ["q"], ["M"])
-    return cached(model.fingerprint, "mass_matrix", build)
+        tau = inverse_dynamics_sx(view, q, ca.SX.zeros(n), qdd, stiffness=0.0, gravity=False)
+        return ca.Function("mass_matrix", [q, body], [ca.jacobian(tau, qdd)], ["q", "body"], ["M"])
+    return cached(layout(model).key, "mass_matrix", build)
 
 
 def mass_matrix(model: Model, q: Any) -> np.ndarray:
@@ -222,7 +226,7 @@ def mass_matrix(model: Model, q: Any) -> np.ndarray:
     q2, single = as_joint_array(model, q)
     if not single:
         raise ValueError("mass_matrix takes one posture q of shape (n,)")
-    return np.array(_mass_matrix_function(model)(q2[0]))
+    return np.array(_mass_matrix_function(model)(q2[0], values(model)))
 
 
 def gravity_torque(model: Model, q: Any) -> np.ndarray:
@@ -235,26 +239,29 @@ def gravity_torque(model: Model, q: Any) -> np.ndarray:
 
 def _energy_function(model: Model) -> ca.Function:
     def build() -> ca.Function:
+        view, body = symbolic(model)
         n = model.n_dof
         q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
-        frames = frames_sx(model, q)
+        frames = frames_sx(view, q)
         potential = 0
         kinetic = 0
-        g = ca.DM(model.gravity)
-        for i, link in enumerate(model.links, start=1):
-            if link.mass == 0.0:
+        g = ca.DM(view.gravity)
+        for i in range(1, n + 1):
+            mass, c, I = view.mass[i - 1], view.com[i - 1], view.inertia[i - 1]
+            if isinstance(mass, float) and mass == 0.0:
                 continue
             T = frames[i]
-            com = T[:3, :3] @ ca.DM(link.com) + T[:3, 3]
-            potential -= link.mass * ca.dot(g, com)
+            com = T[:3, :3] @ c + T[:3, 3]
+            potential -= mass * ca.dot(g, com)
             v = ca.jtimes(com, q, qd)                          # d(com)/dt
             R = T[:3, :3]
             Rdot = ca.reshape(ca.jtimes(ca.vec(R), q, qd), 3, 3)
             W = R.T @ Rdot                                     # skew(omega) in the link frame
             w = ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
-            kinetic += 0.5 * link.mass * ca.dot(v, v) + 0.5 * ca.dot(w, ca.DM(link.inertia) @ w)
-        return ca.Function("energy", [q, qd], [kinetic, potential], ["q", "qd"], ["kinetic", "potential"])
-    return cached(model.fingerprint, "energy", build)
+            kinetic += 0.5 * mass * ca.dot(v, v) + 0.5 * ca.dot(w, I @ w)
+        return ca.Function("energy", [q, qd, body], [kinetic, potential], ["q", "qd", "body"],
+                           ["kinetic", "potential"])
+    return cached(layout(model).key, "energy", build)
 
 
 def kinetic_energy(model: Model, q: Any, qd: Any) -> np.ndarray | float:
@@ -264,7 +271,7 @@ def kinetic_energy(model: Model, q: Any, qd: Any) -> np.ndarray | float:
     f = _energy_function(model)
     if q2.shape[0] > 1:
         f = f.map(q2.shape[0])
-    ke = np.array(f(q2.T, qd2.T)[0]).ravel()
+    ke = np.array(f(q2.T, qd2.T, values(model))[0]).ravel()
     return float(ke[0]) if single else ke
 
 
@@ -274,5 +281,5 @@ def potential_energy(model: Model, q: Any) -> np.ndarray | float:
     f = _energy_function(model)
     if q2.shape[0] > 1:
         f = f.map(q2.shape[0])
-    pe = np.array(f(q2.T, np.zeros_like(q2).T)[1]).ravel()
+    pe = np.array(f(q2.T, np.zeros_like(q2).T, values(model))[1]).ravel()
     return float(pe[0]) if single else pe

@@ -17,6 +17,7 @@ from .dynamics import LOAD_PARAMS, inverse_dynamics_sx
 from .cache import SolverPool, cached
 from .kinematics import end_effector_position, frames_sx, jacobian
 from .model import Model
+from .params import layout, symbolic, values
 
 __all__ = ["closest_reach", "posture_for", "holding_posture"]
 
@@ -76,8 +77,10 @@ OVERLOAD = 1e-6           # normalised overload above which a posture cannot hol
 def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elastic: bool) -> SolverPool:
     """IPOPT on x = q (hard torque limits) or, elastic, x = [q, s] with the torque limits relaxed by s >= 0
     (fractions of tau_pos, tau_neg) at a price: that problem is always feasible, and an exact penalty: where the
-    loads can be held, its solution has s = 0 and is the least-effort posture of the hard problem."""
-    def build() -> ca.Function:
+    loads can be held, its solution has s = 0 and is the least-effort posture of the hard problem. The model's
+    numbers are parameters (params.py), so one build serves every body of the layout."""
+    def build() -> SolverPool:
+        view, body = symbolic(model)
         n, nl = model.n_dof, len(structure)
         q, s = ca.SX.sym("q", n), ca.SX.sym("s", n)
         par = ca.SX.sym("p", 4 + LOAD_PARAMS * nl + n)
@@ -85,10 +88,10 @@ def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elasti
         L = ca.reshape(par[4:4 + LOAD_PARAMS * nl], LOAD_PARAMS, nl)
         q_ref = par[4 + LOAD_PARAMS * nl:]
         zero = ca.SX.zeros(n)
-        tau = inverse_dynamics_sx(model, q, zero, zero, structure, L, 1.0)
-        tpos, tneg = ca.DM(model.torque_pos), ca.DM(model.torque_neg)
-        T = frames_sx(model, q)[-1]
-        grip = T[:3, :3] @ ca.DM(model.end_effector) + T[:3, 3]
+        tau = inverse_dynamics_sx(view, q, zero, zero, structure, L, 1.0)
+        tpos, tneg = view.torque_pos, view.torque_neg
+        T = frames_sx(view, q)[-1]
+        grip = T[:3, :3] @ view.end_effector + T[:3, 3]
         f = ca.sumsqr(tau / (0.5 * (tpos + tneg))) + 1e-3 * ca.sumsqr(q - q_ref)
         reach = ca.sumsqr(grip - target) * inv_tol2
         if elastic:
@@ -96,9 +99,9 @@ def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elasti
         else:
             x, g = q, ca.vertcat(reach, tau)
         return SolverPool(lambda: ca.nlpsol(
-            "holding", "ipopt", {"x": x, "p": par, "f": f, "g": g},
+            "holding", "ipopt", {"x": x, "p": ca.vertcat(par, body), "f": f, "g": g},
             {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": HOLD_ITERATIONS, "tol": 1e-6}}))
-    return cached(model.fingerprint, ("holding", structure, elastic), build)
+    return cached(layout(model).key, ("holding", structure, elastic), build)
 
 
 def holding_posture(model: Model, target: Sequence[float], tolerance: float, structure: tuple[tuple[int, str], ...],
@@ -111,7 +114,7 @@ def holding_posture(model: Model, target: Sequence[float], tolerance: float, str
     False if neither problem converged (the posture is then only IPOPT's last iterate)."""
     n = model.n_dof
     q_ref = model.neutral if q_ref is None else q_ref
-    p = np.r_[np.asarray(target, float), 1.0 / tolerance ** 2, np.asarray(load_params).T.ravel(), q_ref]
+    p = np.r_[np.asarray(target, float), 1.0 / tolerance ** 2, np.asarray(load_params).T.ravel(), q_ref, values(model)]
     bounds = {"lbx": model.lower, "ubx": model.upper, "lbg": np.r_[-np.inf, -model.torque_neg],
               "ubg": np.r_[1.0, model.torque_pos]}
     q0 = np.clip(start, model.lower, model.upper)

@@ -13,6 +13,7 @@ import numpy as np
 
 from .cache import cached
 from .model import Model
+from .params import View, layout, symbolic, values
 
 __all__ = [
     "dh_transform", "frames_sx", "forward_kinematics", "point_position", "jacobian", "end_effector_position",
@@ -51,36 +52,39 @@ def dh_transform(theta: Any, d: float, a: float, alpha: float) -> ca.SX:
     )
 
 
-def frames_sx(model: Model, q: ca.SX) -> list[ca.SX]:
+def frames_sx(view: View, q: ca.SX) -> list[ca.SX]:
     """Root-to-frame transforms 0T_i for i = 0..n (paper eq. 3), frame 0 being the fixed DH base."""
-    T = ca.SX(model.base)
+    T = ca.SX(view.base)
     out = [T]
-    for i in range(model.n_dof):
-        theta_offset, d, a, alpha = model.dh[i]
-        T = T @ dh_transform(q[i] + theta_offset, d, a, alpha)
+    for i in range(view.n_dof):
+        T = T @ dh_transform(q[i] + view.theta_offset[i], view.d[i], view.a[i], view.alpha[i])
         out.append(T)
     return out
 
 
 def _fk_function(model: Model) -> ca.Function:
+    """(q, body) -> the frames, built once per layout."""
     def build() -> ca.Function:
+        view, body = symbolic(model)
         q = ca.SX.sym("q", model.n_dof)
-        return ca.Function("fk", [q], [ca.horzcat(*frames_sx(model, q))], ["q"], ["frames"])
-    return cached(model.fingerprint, "fk", build)
+        return ca.Function("fk", [q, body], [ca.horzcat(*frames_sx(view, q))], ["q", "body"], ["frames"])
+    return cached(layout(model).key, "fk", build)
 
 
 def _point_function(model: Model, link: int) -> ca.Function:
-    """p(q, point) and the 6 x link Jacobian of eq. 29 for a point fixed in DH frame `link`."""
+    """(q, point, body) -> p and the 6 x link Jacobian of eq. 29 for a point fixed in DH frame `link`."""
     def build() -> ca.Function:
+        view, body = symbolic(model)
         q = ca.SX.sym("q", model.n_dof)
         r = ca.SX.sym("r", 3)
-        frames = frames_sx(model, q)
+        frames = frames_sx(view, q)
         T = frames[link]
         p = T[:3, :3] @ r + T[:3, 3]
         Jv = ca.jacobian(p, q[:link])
         Jw = ca.horzcat(*[frames[i][:3, 2] for i in range(link)])  # z_{i-1} for joints 1..link
-        return ca.Function(f"point_{link}", [q, r], [p, ca.vertcat(Jv, Jw)], ["q", "point"], ["p", "J"])
-    return cached(model.fingerprint, ("point", link), build)
+        return ca.Function(f"point_{link}", [q, r, body], [p, ca.vertcat(Jv, Jw)], ["q", "point", "body"],
+                           ["p", "J"])
+    return cached(layout(model).key, ("point", link), build)
 
 
 def _check_link(model: Model, link: Any) -> int:
@@ -106,7 +110,7 @@ def _evaluate(f: ca.Function, q2: np.ndarray, *args: Any) -> list[np.ndarray]:
 def forward_kinematics(model: Model, q: Any) -> np.ndarray:
     """Root-to-frame transforms of DH frames 0..n: (n+1, 4, 4) for q of shape (n,), or (samples, n+1, 4, 4)."""
     q2, single = as_joint_array(model, q)
-    (flat,) = _evaluate(_fk_function(model), q2)
+    (flat,) = _evaluate(_fk_function(model), q2, values(model))
     n1 = model.n_dof + 1
     frames = flat.reshape(4, q2.shape[0], n1, 4).transpose(1, 2, 0, 3)  # horzcat per sample
     return frames[0] if single else frames
@@ -131,7 +135,7 @@ def point_position(model: Model, q: Any, link: int, point: Any = (0.0, 0.0, 0.0)
     """Root-frame position (m) of a point fixed in DH frame `link` (0..n): (3,) or (samples, 3)."""
     link, p = _check_link(model, link), _check_point(point)
     q2, single = as_joint_array(model, q)
-    (pos, _) = _evaluate(_point_function(model, link), q2, p)
+    (pos, _) = _evaluate(_point_function(model, link), q2, p, values(model))
     pos = pos.T
     return pos[0] if single else pos
 
@@ -146,7 +150,7 @@ def jacobian(model: Model, q: Any, link: int, point: Any = (0.0, 0.0, 0.0)) -> n
     q2, single = as_joint_array(model, q)
     if not single:
         raise ValueError("jacobian takes one posture q of shape (n,)")
-    _, J = _point_function(model, link)(q2[0], p)
+    _, J = _point_function(model, link)(q2[0], p, values(model))
     return np.array(J)
 
 

@@ -24,6 +24,7 @@ from .dynamics import LOAD_PARAMS, Load, as_states, load_parameters, load_struct
 from .cache import cached
 from .kinematics import frames_sx
 from .model import Model
+from .params import numeric
 
 __all__ = ["pseudo_inertia", "lagrange_inverse_dynamics", "lagrange_mass_matrix"]
 
@@ -45,7 +46,7 @@ def _lagrange_function(model: Model, structure: tuple[tuple[int, str], ...]) -> 
         q, qd, qdd = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("qdd", n)
         P = ca.SX.sym("loads", LOAD_PARAMS, len(structure))
         s = ca.SX.sym("stiffness")
-        frames = frames_sx(model, q)
+        frames = frames_sx(numeric(model), q)
         # pseudo-inertias, with held point masses added to their links
         J = [None] + [ca.SX(pseudo_inertia(l.mass, l.com, l.inertia)) for l in model.links]
         for k, (link, _) in enumerate(structure):

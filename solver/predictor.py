@@ -92,8 +92,8 @@ class Predictor:
         t_build = time.perf_counter()
         problems = self._problems(bound, warm_start is not None)
         build_s = time.perf_counter() - t_build
-        params = np.r_[bound.load_parameters.T.ravel(),
-                       np.column_stack([bound.targets.points, 1.0 / bound.targets.tolerances ** 2]).ravel()]
+        any_nlp = next(p for p in problems.values() if p is not None)
+        params = any_nlp.parameters(model, bound.load_parameters, bound.targets.points, bound.targets.tolerances)
 
         if warm_start is not None:
             P0 = warm_start_points(warm_start, spline, times, model.n_dof, opts.rest_to_rest)
@@ -164,7 +164,7 @@ class Predictor:
                     return False
                 return not self._cancel.is_set()
 
-            P, stats, stopped = nlp.solve(P, params, bound.load_parameters, bound.q_init, report)
+            P, stats, stopped = nlp.solve(bound.model, P, params, bound.load_parameters, bound.q_init, report)
             phase_iterations[phase] = int(stats.get("iter_count", 0))
             if stopped or self._cancel.is_set():
                 raise PredictionCancelled("the solve was stopped on request")

@@ -232,3 +232,35 @@ def test_body_rig_text_round_trips():
     text = body_rig(Body.make("male", stature=1.80, mass=82))
     assert text.startswith("# Santos body male-1.80m-82kg") and 'schema = "santos-rig/1"' in text
     assert supported_range(bodies_data()["population"]["male"], "stature")[0] < 1.80
+
+
+# ---- a new body costs nothing extra ---------------------------------------------------------------------
+
+def test_a_second_body_builds_no_casadi_function(monkeypatch):
+    """The body's numbers are inputs of every built function (solver/params.py): once one body of the family has
+    been predicted, predicting for another constructs no CasADi Function and no solver."""
+    import casadi as ca
+    task = {"schema": "santos-task/1", "name": "reach", "duration": 1.0, "time_step": 0.05,
+            "waypoints": [{"time": 0.0, "position": [0.28, 0.0, 0.28]}, {"time": 1.0, "position": [0.32, 0.2, 0.24]}],
+            "loads": [{"link": 21, "point": "grip", "mass": 1.0}], "options": {"control_points": 6}}
+    first = predict(Task.from_dict({**task, "body": "female-50"}))
+    built: list[str] = []
+    init, nlpsol = ca.Function.__init__, ca.nlpsol
+
+    def counting_init(self, *args, **kw):
+        built.append(str(args[0]) if args else "Function")
+        init(self, *args, **kw)
+
+    def counting_nlpsol(*args, **kw):
+        built.append("nlpsol")
+        return nlpsol(*args, **kw)
+
+    monkeypatch.setattr(ca.Function, "__init__", counting_init)
+    monkeypatch.setattr(ca, "nlpsol", counting_nlpsol)
+    second = predict(Task.from_dict({**task, "body": {"sex": "male", "stature": 1.83, "mass": 95}}))
+    assert built == []
+    assert first.success and second.success and second.total_J != first.total_J
+    assert second.data["model"]["body_name"] == "male-1.83m-95kg"
+    # and the counting sees a real build: a new load structure makes new functions
+    predict(Task.from_dict({**task, "body": "female-5", "loads": [{"link": 18, "point": [0, 0.1, 0], "mass": 1}]}))
+    assert built

@@ -176,8 +176,8 @@ def test_custom_derivatives_match_casadi_autodiff(model, rng):
         auto_J = ca.Function("J", [X, P], [ca.jacobian(g, X)])
         auto_H = ca.Function("H", [X, P, lam_f, lam_g], [ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), X)[0])])
         x = rng.uniform(0.0, 0.5, prob.nx)
-        p = np.r_[0.075, 0, 0, 1, -2, 3, 0.1, 0, 0, 1.5, 0.01, 0.02, 0, 5, 0, -3, 0, 0.2, 0, 0.0,
-                  0.4, -0.1, 0.3, 1e4, 0.2, 0.3, 0.3, 1e4]
+        loads = np.array([[0.075, 0, 0, 1, -2, 3, 0.1, 0, 0, 1.5], [0.01, 0.02, 0, 5, 0, -3, 0, 0.2, 0, 0.0]]).T
+        p = prob.parameters(model, loads, np.array([[0.4, -0.1, 0.3], [0.2, 0.3, 0.3]]), np.array([0.01, 0.01]))
         lg = rng.normal(size=g.shape[0])
         assert np.allclose(np.array(prob.jac_g_fun(x, p)[1]), np.array(auto_J(x, p)), atol=1e-9)
         assert np.allclose(np.array(prob.hess_fun(x, p, 0.7, lg)), np.array(auto_H(x, p, 0.7, lg)), atol=1e-8)

@@ -12,9 +12,10 @@ t- <= tau_neg. The effort objective has no y; its rows are tau(w) itself, bounde
 Constraint rows g, in order: the per-sample rows (m per sample), the hand targets (d <= 1, d the squared distance
 over the squared tolerance), the joint limits at every sample, the rest ties (P0 = P1, P(n-2) = P(n-1)).
 
-An NLP holds no Model (only the numbers it needs) and no per-solve state: solves in several threads at once each
-use their own IPOPT instance (a SolverPool) and report to their own handler (a thread-local), so built NLPs are
-shared through solver/cache.py.
+The parameters p are the loads, the hand targets, the body (the model's numbers, params.values) and the heat
+coefficients h+, h- (W per N m, from the body's torque limits), so one NLP serves every body of a layout. An NLP
+holds no Model and no per-solve state: solves in several threads at once each use their own IPOPT instance (a
+SolverPool) and report to their own handler (a thread-local), so built NLPs are shared through solver/cache.py.
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ from ..cache import SolverPool, cached
 from ..dynamics import LOAD_PARAMS
 from ..energy import heat_coefficients, trapezoid_weights
 from ..model import Model
+from ..params import layout, values
 from .kernels import sample_kernels
 
 __all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS"]
@@ -62,8 +64,8 @@ class ProblemSpec:
 
 
 def nlp_for(model: Model, spec: ProblemSpec) -> NLP:
-    """The NLP of `spec` for `model`, built once per model content and spec."""
-    return cached(model.fingerprint, ("nlp", spec), lambda: NLP(model, spec))
+    """The NLP of `spec` for `model`'s layout, built once per layout and spec (every body of the family shares it)."""
+    return cached(layout(model).key, ("nlp", spec), lambda: NLP(model, spec))
 
 
 def _dm(a: sps.spmatrix | np.ndarray) -> ca.DM:
@@ -97,8 +99,6 @@ class NLP:
         self.spec = spec
         n, N, ncp = model.n_dof, spec.n_samples, spec.n_control
         self.metabolic = spec.objective == "metabolic"
-        self.lower, self.upper = model.lower, model.upper
-        self.torque_pos, self.torque_neg = model.torque_pos, model.torque_neg
         self.spline = BSpline(spec.duration, ncp)
         self.times = np.linspace(0.0, spec.duration, N)
         self.weights = trapezoid_weights(self.times)
@@ -108,11 +108,12 @@ class NLP:
         self.m = 2 * n if self.metabolic else n             # per-sample constraint rows
         self.nP = n * ncp
         self.nx = self.nP + self.ny * N
-        self.n_params = LOAD_PARAMS * self.nl + 4 * self.nt
+        self.n_body = layout(model).size
+        self.n_params = LOAD_PARAMS * self.nl + 4 * self.nt + self.n_body + 2 * n
         self.kernels = sample_kernels(model, spec.structure, spec.objective)
         self.nw = self.kernels.node_jac.size1_in(0)
         self._linear_maps()
-        self._functions(heat_coefficients(model))
+        self._functions()
         self.solvers = SolverPool(self._make_solver)
 
     def _make_solver(self) -> tuple[ca.Function, _IterationCallback]:
@@ -151,7 +152,13 @@ class NLP:
                     rest.append(row)
         self.rest_map = sps.csc_matrix(np.array(rest).reshape(-1, nx))
 
-    def _functions(self, heat: tuple[np.ndarray, np.ndarray]) -> None:
+    def parameters(self, model: Model, load_p: np.ndarray, targets: np.ndarray, tolerances: np.ndarray) -> np.ndarray:
+        """p for a solve: loads (10, loads), target points (targets, 3) with their tolerances (m), the body and its
+        heat coefficients."""
+        return np.r_[np.asarray(load_p).T.ravel(), np.column_stack([targets, 1.0 / tolerances ** 2]).ravel(),
+                     values(model), *heat_coefficients(model)]
+
+    def _functions(self) -> None:
         """The NLP in MX: g, f and their exact derivatives from the mapped kernels."""
         k, n, N, nt, nw, m = self.kernels, self.n, self.N, self.nt, self.nw, self.m
         par = ("thread", THREADS) if THREADS > 1 else ()       # per-sample kernels run on all cores
@@ -159,32 +166,35 @@ class NLP:
         q_map, rest_map = _dm(self.q_map), _dm(self.rest_map)
         X = ca.MX.sym("x", self.nx)
         p = ca.MX.sym("p", self.n_params)
-        loads = ca.reshape(p[:LOAD_PARAMS * self.nl], LOAD_PARAMS, self.nl)
-        targets = ca.reshape(p[LOAD_PARAMS * self.nl:], 4, nt)       # per target: point (3), 1 / tolerance^2
+        n_loads, n_targets = LOAD_PARAMS * self.nl, 4 * nt
+        loads = ca.reshape(p[:n_loads], LOAD_PARAMS, self.nl)
+        targets = ca.reshape(p[n_loads:n_loads + n_targets], 4, nt)  # per target: point (3), 1 / tolerance^2
+        body = p[n_loads + n_targets:n_loads + n_targets + self.n_body]
+        heat = p[n_loads + n_targets + self.n_body:]                  # h+, h- (n each)
         w = ca.reshape(sample_map @ X, nw, N)
         q_targets = ca.reshape(target_q_map @ X, n, nt)
-        dist = k.hand_jac.map(nt)(q_targets, targets)[0] if nt else ca.MX(1, 0)
-        g = ca.vertcat(ca.vec(k.node_val.map(N, *par)(w, loads)), dist.T, q_map @ X, rest_map @ X)
-        rows, rows_jac = k.node_jac.map(N, *par)(w, loads)
-        dist_j, dist_grad = k.hand_jac.map(nt)(q_targets, targets) if nt else (ca.MX(1, 0), ca.MX(1, 0))
+        dist = k.hand_jac.map(nt)(q_targets, targets, body)[0] if nt else ca.MX(1, 0)
+        g = ca.vertcat(ca.vec(k.node_val.map(N, *par)(w, loads, body)), dist.T, q_map @ X, rest_map @ X)
+        rows, rows_jac = k.node_jac.map(N, *par)(w, loads, body)
+        dist_j, dist_grad = k.hand_jac.map(nt)(q_targets, targets, body) if nt else (ca.MX(1, 0), ca.MX(1, 0))
         g_with_jac = ca.vertcat(ca.vec(rows), dist_j.T, q_map @ X, rest_map @ X)
         jac = ca.vertcat(_blockdiag(rows_jac, nw) @ sample_map,
                          _blockdiag(dist_grad, n) @ target_q_map if nt else ca.MX(0, self.nx), q_map, rest_map)
         if self.metabolic:
-            price = np.r_[*heat, np.ones(2 * n)]                  # W per unit of t+, t-, p+, p-
-            cost = np.r_[np.zeros(self.nP), np.kron(self.weights, price)]
-            f = ca.dot(ca.DM(cost), X)
-            grad = ca.DM(cost)
+            price = ca.vertcat(heat, ca.DM.ones(2 * n))              # W per unit of t+, t-, p+, p-
+            cost = ca.vertcat(ca.DM.zeros(self.nP), ca.vec(price @ ca.DM(self.weights).T))   # sample by sample
+            f = ca.dot(cost, X)
+            grad = cost
         else:
-            effort, effort_grad = k.node_obj.map(N, *par)(w, loads)
+            effort, effort_grad = k.node_obj.map(N, *par)(w, loads, body)
             f = ca.dot(ca.DM(self.weights), effort.T)
             grad = sample_map.T @ ca.vec(effort_grad @ ca.diag(ca.DM(self.weights)))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
         mu = ca.reshape(lam_g[:m * N], m, N)
-        sample_hessians = k.node_hess.map(N, *par)(w, loads, mu, lam_f * ca.DM(self.weights).T)
+        sample_hessians = k.node_hess.map(N, *par)(w, loads, mu, lam_f * ca.DM(self.weights).T, body)
         H = sample_map.T @ _blockdiag(sample_hessians, nw) @ sample_map
         if nt:
-            target_hessians = k.hand_hess.map(nt)(q_targets, targets, lam_g[m * N:m * N + nt].T)
+            target_hessians = k.hand_hess.map(nt)(q_targets, targets, lam_g[m * N:m * N + nt].T, body)
             H = H + target_q_map.T @ _blockdiag(target_hessians, n) @ target_q_map
         self._X, self._p, self._f, self._g = X, p, f, g
         self.g_fun = ca.Function("g", [X, p], [g])
@@ -213,33 +223,34 @@ class NLP:
         return opts
 
     # ---- solving ---------------------------------------------------------------------------------------
-    def bounds(self, q_init: np.ndarray | None) -> dict[str, np.ndarray]:
-        """lbx, ubx, lbg, ubg: joint limits (control points with CP_MARGIN, samples exact), torque limits, hand
-        targets, rest ties, and a fixed start posture."""
+    def bounds(self, model: Model, q_init: np.ndarray | None) -> dict[str, np.ndarray]:
+        """lbx, ubx, lbg, ubg for the model's joint and torque limits (control points with CP_MARGIN, samples
+        exact), the hand targets, the rest ties, and a fixed start posture."""
         n, ncp, N = self.n, self.ncp, self.N
-        lo_P = np.repeat(self.lower - CP_MARGIN, ncp)
-        hi_P = np.repeat(self.upper + CP_MARGIN, ncp)
+        lower, upper = model.lower, model.upper
+        lo_P = np.repeat(lower - CP_MARGIN, ncp)
+        hi_P = np.repeat(upper + CP_MARGIN, ncp)
         if q_init is not None:
             lo_P[::ncp] = hi_P[::ncp] = q_init
         if self.ny:
             lo_Y = np.zeros(self.ny * N)
-            hi_Y = np.tile(np.r_[self.torque_pos, self.torque_neg, np.full(2 * n, np.inf)], N)
+            hi_Y = np.tile(np.r_[model.torque_pos, model.torque_neg, np.full(2 * n, np.inf)], N)
             lbg_rows = ubg_rows = np.zeros(self.m * N)
         else:
             lo_Y = hi_Y = np.zeros(0)
-            lbg_rows, ubg_rows = np.tile(-self.torque_neg, N), np.tile(self.torque_pos, N)
+            lbg_rows, ubg_rows = np.tile(-model.torque_neg, N), np.tile(model.torque_pos, N)
         n_rest = self.rest_map.shape[0]
         return {"lbx": np.r_[lo_P, lo_Y], "ubx": np.r_[hi_P, hi_Y],
-                "lbg": np.r_[lbg_rows, np.full(self.nt, -np.inf), np.tile(self.lower, N), np.zeros(n_rest)],
-                "ubg": np.r_[ubg_rows, np.ones(self.nt), np.tile(self.upper, N), np.zeros(n_rest)]}
+                "lbg": np.r_[lbg_rows, np.full(self.nt, -np.inf), np.tile(lower, N), np.zeros(n_rest)],
+                "ubg": np.r_[ubg_rows, np.ones(self.nt), np.tile(upper, N), np.zeros(n_rest)]}
 
-    def solve(self, P0: np.ndarray, params: np.ndarray, load_p: np.ndarray, q_init: np.ndarray | None,
+    def solve(self, model: Model, P0: np.ndarray, params: np.ndarray, load_p: np.ndarray, q_init: np.ndarray | None,
               report: Report | None) -> tuple[np.ndarray, dict, bool]:
-        """Run IPOPT from control points P0 with parameters `params` (loads, then per target point and
-        1 / tolerance^2). Returns (control points, IPOPT stats, stopped on request). Thread-safe."""
-        b = self.bounds(q_init)
+        """Run IPOPT for `model` (a model of this NLP's layout) from control points P0 with parameters `params`
+        (parameters()). Returns (control points, IPOPT stats, stopped on request). Thread-safe."""
+        b = self.bounds(model, q_init)
         lbx, ubx, lbg, ubg = b["lbx"], b["ubx"], b["lbg"], b["ubg"]
-        x0 = np.clip(self.lifted(P0, load_p), lbx, ubx)
+        x0 = np.clip(self.lifted(P0, load_p, values(model)), lbx, ubx)
 
         def on_iteration(it: int, f: float, x: np.ndarray, g: np.ndarray) -> bool:
             def infeasibility() -> float:
@@ -260,14 +271,14 @@ class NLP:
         """Control points (n_control, n) from a decision vector."""
         return np.asarray(x[:self.nP]).reshape(self.n, self.ncp).T
 
-    def lifted(self, P: np.ndarray, loads: np.ndarray) -> np.ndarray:
+    def lifted(self, P: np.ndarray, loads: np.ndarray, body: np.ndarray) -> np.ndarray:
         """The decision vector for control points P, with the split variables set tight (vec of 4n x N)."""
         if not self.ny:
             return P.T.ravel()
         n, N = self.n, self.N
         x = np.r_[P.T.ravel(), np.zeros(self.ny * N)]
         Z = (self.sample_map @ x).reshape(N, 3 * n + self.ny).T
-        tau = np.array(self.kernels.tau.map(N)(Z, loads))
+        tau = np.array(self.kernels.tau.map(N)(Z, loads, body))
         power = tau * Z[n:2 * n]
         Y = np.vstack([np.maximum(tau, 0), np.maximum(-tau, 0), np.maximum(power, 0), np.maximum(-power, 0)])
         return np.r_[P.T.ravel(), Y.T.ravel()]

@@ -1,0 +1,147 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""A model's numbers as inputs of its CasADi functions, so that a body of the family changes numbers, not graphs.
+
+Every function built from a model (kinematics.py, dynamics.py, ik.py, ocp/) takes the model's parameter vector,
+values(model), as an input, and is shared by all models of one layout (layout(model).key): what stays the same
+across the family of bodies: the number of joints, the DH twists alpha, the base frame, gravity, the springs
+(stiffness, neutral angles), and which numbers are structurally zero. The parameters are the DH theta offsets
+(rad) and non-zero DH lengths d and a (m), each link's mass (kg), non-zero centre-of-mass entries (m, DH frame)
+and inertia entries (kg m^2, upper triangle, about the centre of mass), the grip point's non-zero entries (m, last
+DH frame) and the torque limits torque_pos, torque_neg (N m). Zeros stay constant zeros in the graphs, so the
+kernels cost what the model-specific ones did (research note on speed levers).
+"""
+from __future__ import annotations
+
+import hashlib
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .model import Model
+
+__all__ = ["Layout", "View", "layout", "values", "symbolic", "numeric"]
+
+_TRIU = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Which of a model's numbers are inputs: boolean masks over its DH lengths, link masses, COMs, inertias and
+    grip point; `key` hashes them with the structural constants."""
+
+    key: str
+    n: int
+    d: np.ndarray          # (n,) bool
+    a: np.ndarray          # (n,) bool
+    mass: np.ndarray       # (n,) bool: massless links (inside multi-DOF joints) stay 0
+    com: np.ndarray        # (n, 3) bool
+    inertia: np.ndarray    # (n, 6) bool, upper triangle xx, xy, xz, yy, yz, zz
+    grip: np.ndarray       # (3,) bool
+
+    @property
+    def size(self) -> int:
+        """Length of the parameter vector."""
+        return int(3 * self.n + self.d.sum() + self.a.sum() + self.mass.sum() + self.com.sum() + self.inertia.sum()
+                   + self.grip.sum())
+
+
+_layouts: dict[str, Layout] = {}
+_lock = threading.Lock()
+
+
+def _inertia6(I: np.ndarray) -> np.ndarray:
+    return np.array([I[i, j] for i, j in _TRIU])
+
+
+def layout(model: Model) -> Layout:
+    """The model's layout (kept per fingerprint: models with equal numbers share it)."""
+    with _lock:
+        found = _layouts.get(model.fingerprint)
+    if found is not None:
+        return found
+    nz = lambda a: np.asarray(a) != 0.0                                           # noqa: E731
+    masks = dict(d=nz(model.dh[:, 1]), a=nz(model.dh[:, 2]), mass=nz([l.mass for l in model.links]),
+                 com=nz([l.com for l in model.links]), inertia=nz([_inertia6(l.inertia) for l in model.links]),
+                 grip=nz(model.end_effector))
+    h = hashlib.sha256()
+    for a in (model.dh[:, 3], model.base, model.gravity, model.stiffness, model.neutral, [model.n_dof]):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    for m in masks.values():
+        h.update(np.ascontiguousarray(m).tobytes())
+    found = Layout(key=h.hexdigest(), n=model.n_dof, **masks)
+    with _lock:
+        if len(_layouts) > 256:
+            _layouts.clear()
+        _layouts[model.fingerprint] = found
+    return found
+
+
+def values(model: Model) -> np.ndarray:
+    """The model's parameter vector, in the order symbolic() reads it."""
+    L = layout(model)
+    masses = np.array([l.mass for l in model.links])[L.mass]
+    coms = np.array([l.com for l in model.links])[L.com]              # row by row, as symbolic() takes them
+    inertias = np.array([_inertia6(l.inertia) for l in model.links])[L.inertia]
+    return np.concatenate([model.dh[:, 0], model.dh[L.d, 1], model.dh[L.a, 2], masses, coms, inertias,
+                           np.asarray(model.end_effector)[L.grip], model.torque_pos, model.torque_neg])
+
+
+@dataclass
+class View:
+    """A model's numbers as the function builders read them: CasADi expressions (entries of the parameter vector,
+    or constant zeros) or plain numbers. Frames and units as in Model."""
+
+    n_dof: int
+    theta_offset: list
+    d: list
+    a: list
+    alpha: np.ndarray
+    base: np.ndarray
+    gravity: np.ndarray
+    stiffness: np.ndarray
+    neutral: np.ndarray
+    mass: list
+    com: list            # per link a 3-vector
+    inertia: list        # per link a 3 x 3 matrix
+    end_effector: Any    # 3-vector
+    torque_pos: Any      # n-vector
+    torque_neg: Any
+
+
+def symbolic(model: Model) -> tuple[View, ca.SX]:
+    """The view of the model's layout with its numbers as SX symbols, and the SX parameter vector (values()'s
+    order)."""
+    L = layout(model)
+    P = ca.SX.sym("body", L.size)
+    it = iter(ca.vertsplit(P))
+    take = lambda mask: [next(it) if m else 0.0 for m in mask]                   # noqa: E731
+    theta = [next(it) for _ in range(L.n)]
+    d, a, mass = take(L.d), take(L.a), take(L.mass)
+    com = [ca.vertcat(*take(row)) for row in L.com]
+    inertia = []
+    for row in L.inertia:
+        e = take(row)
+        I = ca.SX(3, 3)
+        for (i, j), v in zip(_TRIU, e):
+            I[i, j] = v
+            I[j, i] = v
+        inertia.append(I)
+    grip = ca.vertcat(*take(L.grip))
+    tpos = ca.vertcat(*[next(it) for _ in range(L.n)])
+    tneg = ca.vertcat(*[next(it) for _ in range(L.n)])
+    view = View(n_dof=L.n, theta_offset=theta, d=d, a=a, alpha=model.dh[:, 3], base=model.base, gravity=model.gravity,
+                stiffness=model.stiffness, neutral=model.neutral, mass=mass, com=com, inertia=inertia,
+                end_effector=grip, torque_pos=tpos, torque_neg=tneg)
+    return view, P
+
+
+def numeric(model: Model) -> View:
+    """The view with the model's own numbers (for the references and tests that build per model)."""
+    return View(n_dof=model.n_dof, theta_offset=list(model.dh[:, 0]), d=list(model.dh[:, 1]), a=list(model.dh[:, 2]),
+                alpha=model.dh[:, 3], base=model.base, gravity=model.gravity, stiffness=model.stiffness,
+                neutral=model.neutral, mass=[l.mass for l in model.links], com=[ca.DM(l.com) for l in model.links],
+                inertia=[ca.DM(l.inertia) for l in model.links], end_effector=ca.DM(model.end_effector),
+                torque_pos=ca.DM(model.torque_pos), torque_neg=ca.DM(model.torque_neg))
