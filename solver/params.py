@@ -56,19 +56,51 @@ def _inertia6(I: np.ndarray) -> np.ndarray:
     return np.array([I[i, j] for i, j in _TRIU])
 
 
+ZERO = 1e-12       # |entry| below this (m, kg, kg m^2) is a structural zero: rounding noise of the scaling
+
+
+def _structure(model: Model) -> bytes:
+    """What must be equal for two models to share a layout: DH twists, base frame, gravity, springs, joints."""
+    return b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in
+                    (model.dh[:, 3], model.base, model.gravity, model.stiffness, model.neutral, [model.n_dof]))
+
+
+def _masks(model: Model) -> dict[str, np.ndarray]:
+    nz = lambda a: np.abs(np.asarray(a, float)) > ZERO                            # noqa: E731
+    return dict(d=nz(model.dh[:, 1]), a=nz(model.dh[:, 2]), mass=nz([l.mass for l in model.links]),
+                com=nz([l.com for l in model.links]), inertia=nz([_inertia6(l.inertia) for l in model.links]),
+                grip=nz(model.end_effector))
+
+
+_family: list = []
+
+
+def _family_masks(model: Model) -> dict[str, np.ndarray] | None:
+    """The union of the masks of the family's outer bodies (smallest and largest of each sex), where the model
+    shares their structure: so that every body of the family has one layout, whichever entries its scaling
+    happens to leave at zero."""
+    if not _family:
+        from .bodies import body_model
+        outer = [body_model(sex, percentile=p) for sex in ("female", "male") for p in (1, 50, 99)]
+        union = _masks(outer[0])
+        for m in outer[1:]:
+            union = {k: union[k] | v for k, v in _masks(m).items()}
+        _family.append((_structure(outer[0]), union))
+    structure, union = _family[0]
+    return union if _structure(model) == structure else None
+
+
 def layout(model: Model) -> Layout:
     """The model's layout (kept per fingerprint: models with equal numbers share it)."""
     with _lock:
         found = _layouts.get(model.fingerprint)
     if found is not None:
         return found
-    nz = lambda a: np.asarray(a) != 0.0                                           # noqa: E731
-    masks = dict(d=nz(model.dh[:, 1]), a=nz(model.dh[:, 2]), mass=nz([l.mass for l in model.links]),
-                 com=nz([l.com for l in model.links]), inertia=nz([_inertia6(l.inertia) for l in model.links]),
-                 grip=nz(model.end_effector))
-    h = hashlib.sha256()
-    for a in (model.dh[:, 3], model.base, model.gravity, model.stiffness, model.neutral, [model.n_dof]):
-        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    masks = _masks(model)
+    family = _family_masks(model)
+    if family is not None:
+        masks = {k: masks[k] | family[k] for k in masks}
+    h = hashlib.sha256(_structure(model))
     for m in masks.values():
         h.update(np.ascontiguousarray(m).tobytes())
     found = Layout(key=h.hexdigest(), n=model.n_dof, **masks)
@@ -80,7 +112,8 @@ def layout(model: Model) -> Layout:
 
 
 def values(model: Model) -> np.ndarray:
-    """The model's parameter vector, in the order symbolic() reads it."""
+    """The model's parameter vector, in the order symbolic() reads it (entries outside the layout's masks, zeros
+    or rounding noise below ZERO, are left out)."""
     L = layout(model)
     masses = np.array([l.mass for l in model.links])[L.mass]
     coms = np.array([l.com for l in model.links])[L.com]              # row by row, as symbolic() takes them
