@@ -48,7 +48,8 @@ def cell(r: dict) -> str:
     if not r["success"]:
         limits = sorted({v.split(" exceeded")[0].removeprefix("torque limit of ") for v in r["violated"]
                          if v.startswith("torque limit")})
-        what = ("beyond its strength: " + ", ".join(limits)) if limits else "; ".join(r["violated"][:2]) or "no solution"
+        what = ("beyond its strength: " + ", ".join(limits)) if limits else \
+            "no feasible motion: " + ("; ".join(r["violated"][:2]) or "IPOPT found none")
         return f"| {what} | | | | {r['time_s']:.1f} |"
     return (f"| {r['total_J']:.1f} | {r['worst_joint']} {r['worst_pct']:.1f} % ({r['band']}) | {r['rula']} | "
             f"{r['l5s1']:.0f} | {r['time_s']:.1f} |")

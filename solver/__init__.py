@@ -24,6 +24,7 @@ _NAMES = {
                    "point_position"),
     "model": ("DEFAULT_RIG", "Joint", "Link", "Model", "RigError", "Segment", "load_model"),
     "bind": ("BoundTask", "UnreachableError", "bind"),
+    "bodies": ("Body", "BodyError", "body_model"),
     "predictor": ("PredictionCancelled", "PredictionError", "Predictor", "predict"),
     "result": ("Result", "ResultError"),
     "task": ("AssessmentSettings", "Task", "TaskError"),

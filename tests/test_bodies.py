@@ -264,3 +264,23 @@ def test_a_second_body_builds_no_casadi_function(monkeypatch):
     # and the counting sees a real build: a new load structure makes new functions
     predict(Task.from_dict({**task, "body": "female-5", "loads": [{"link": 18, "point": [0, 0.1, 0], "mass": 1}]}))
     assert built
+
+
+def test_readme_bodies_table_is_current():
+    """Two rows of README.md's table of the paper's tasks for the preset bodies, predicted again (to 1 %)."""
+    import re
+    text = (ROOT / "README.md").read_text().split("<!-- bodies-table -->")[1]
+    rows = {(m[0], m[1]): m for m in re.findall(
+        r"^\| (biceps curl 1kg|lever pull 10N) \| (\w+-\d+) \| ([\d.]+) \| (\w+) ([\d.]+) % \((\w+)\) \| (\d) \| (\d+) \|",
+        text, re.M)}
+    assert len(rows) >= 12
+    for key in (("biceps curl 1kg", "female-5"), ("biceps curl 1kg", "male-95")):
+        _, body, energy, joint, pct, band, rula, l5s1 = rows[key]
+        task = Task.from_file(ROOT / "solver" / "examples" / "biceps_curl_1kg.json").for_body(Body.from_spec(body))
+        r = predict(task)
+        assert r.total_J == pytest.approx(float(energy), rel=0.01), key
+        assert r.ergonomics["rula"]["max"] == int(rula)
+        assert r.ergonomics["l5s1"]["peak_N"] == pytest.approx(float(l5s1), rel=0.02)
+        worst = min(r.ergonomics["percent_capable_by_joint"].items(), key=lambda kv: kv[1]["min"])
+        assert worst[0] == joint and worst[1]["band"] == band
+    assert "beyond its strength" in text.split("\n\n")[0]
