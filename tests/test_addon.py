@@ -125,19 +125,7 @@ def test_rig_maps_every_dof_to_one_channel_and_matches_solver_fk_at_rest(santos,
     segs = [c for c in ob.children if "santos_segment" in c]
     assert len(segs) == len(rm.segments) and all(c.parent_type == 'BONE' and c.type == 'MESH' for c in segs)
     # a random posture set through the channels: bone heads and the grip equal the solver's FK
-    q = np.random.default_rng(3).uniform(model.lower, model.upper)
-    for c in rm.channels:
-        pb = ob.pose.bones[c.bone]
-        e = list(pb.rotation_euler)
-        e[c.axis] = c.sign * q[c.index]
-        pb.rotation_euler = e
-    bpy.context.view_layer.update()
-    centres = joint_centres(model, q)[0]
-    for c in rm.channels:
-        head = ob.matrix_world @ ob.pose.bones[c.bone].matrix.translation
-        assert (head - world(ob, santos, centres[c.index])).length < 1e-6
-    grip = ob.matrix_world @ ob.pose.bones[rm.grip_bone].matrix @ Vector(rm.grip_local)
-    assert (grip - world(ob, santos, end_effector_position(model, q))).length < 1e-6
+    assert _pose_matches_fk(ob, santos, model, rng_seed=3) < 1e-6
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -504,7 +492,9 @@ def test_the_demo_script_runs_the_batch_from_the_source_tree(tmp_path):
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     result = json.loads((tmp_path / "lever_pull_10N" / "result.json").read_text())
     assert result["metabolic"]["total_J"] == pytest.approx(200.82, rel=0.005) and result["ergonomics"]
-    assert (tmp_path / "summary.csv").read_text().splitlines()[1].startswith("lever_pull_10N,ok,")
+    import csv
+    (row,) = csv.DictReader((tmp_path / "summary.csv").open())
+    assert (row["task"], row["body"], row["status"]) == ("lever_pull_10N", "", "ok")
 
 
 # ---------------------------------------------------------------------------------------------------------

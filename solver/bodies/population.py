@@ -32,10 +32,7 @@ def _value(table: dict, kind: str, p: float) -> float:
     log = kind == "mass"
     f = math.log if log else (lambda v: v)
     finv = math.exp if log else (lambda v: v)
-    if log:
-        mu, sigma = _lognormal(table["mass_mean"], table["mass_sd"])
-    else:
-        mu, sigma = table["stature_mean"], table["stature_sd"]
+    sigma = _lognormal(table["mass_mean"], table["mass_sd"])[1] if log else table["stature_sd"]
     z = _Z.inv_cdf(p / 100.0)
     za = [_Z.inv_cdf(a / 100.0) for a in ANCHORS]
     ya = [f(presets[a]) for a in ANCHORS]
