@@ -214,6 +214,9 @@ class NLP:
                 "print_level": 0, "sb": "yes", "tol": 1e-6, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-4,
                 "acceptable_constr_viol_tol": 1e-5, "mu_strategy": "monotone", "mu_init": 0.01,
                 "hessian_approximation": spec.hessian, "max_iter": spec.max_iterations,
+                # MUMPS without its own permutation and scaling: IPOPT's linear algebra per iteration 24-27 ms ->
+                # 15-16 ms on the paper's examples, the same optima (docs/performance.md)
+                "mumps_permuting_scaling": 0, "mumps_scaling": 0,
             },
         }
         if spec.warm:
