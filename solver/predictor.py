@@ -24,7 +24,8 @@ from .bind import BoundTask, UnreachableError, bind
 from .bspline import BSpline
 from .ergonomics import Motion, assess
 from .model import Model
-from .ocp.guess import cold_start, perturbed_starts, warm_start_points
+from .params import layout
+from .ocp.guess import cold_start, onto_targets, perturbed_starts, warm_start_points
 from .ocp.motion import Evaluation, evaluate
 from .ocp.nlp import NLP, ProblemSpec, nlp_for
 from .result import Result
@@ -90,13 +91,16 @@ class Predictor:
         times = task.times
 
         t_build = time.perf_counter()
-        problems = self._problems(bound, warm_start is not None)
+        duals = self._duals(bound, warm_start)
+        problems = self._problems(bound, warm_start is not None, duals is not None)
         build_s = time.perf_counter() - t_build
         any_nlp = next(p for p in problems.values() if p is not None)
         params = any_nlp.parameters(model, bound.load_parameters, bound.targets.points, bound.targets.tolerances)
 
         if warm_start is not None:
             P0 = warm_start_points(warm_start, spline, times, model.n_dof, opts.rest_to_rest)
+            if duals is not None:
+                P0 = onto_targets(bound, spline, P0)
         else:
             P0 = cold_start(bound, spline)
         guess = evaluate(bound, spline, P0)
@@ -105,7 +109,7 @@ class Predictor:
         best: tuple[tuple[int, float], Evaluation] | None = None
         iterations = 0
         for k, Pk in enumerate(starts):
-            ev, used = self._solve_from(bound, spline, problems, k, Pk, params, progress)
+            ev, used = self._solve_from(bound, spline, problems, k, Pk, params, progress, duals if k == 0 else None)
             iterations += used
             score = (0 if ev.solver["converged"] and not ev.violated else 1, ev.objective_value)
             if best is None or score < best[0]:
@@ -124,35 +128,49 @@ class Predictor:
             initial_guess={"total_J": guess.energy.total_J, "objective_value": guess.objective_value,
                            "feasible": not guess.violated, "violated": guess.violated},
         )
+        result.state = ev.solver.get("state")
         if assessment:
             result.data["ergonomics"] = assess(Motion(model, times, result.q, result.tau, bound.loads),
                                                task.assessment)
         return result
 
-    def _problems(self, bound: BoundTask, warm: bool) -> dict[str, NLP | None]:
-        """The NLPs a solve needs: the warm polish (full grid, small barrier) for a warm start; the coarse and full
-        grids for a cold start and for every multistart beyond the first."""
-        opts, task, model = bound.task.options, bound.task, bound.model
-        n_samples = len(task.times)
-        target_times = tuple(float(t) for t in bound.targets.times)
+    def _spec(self, bound: BoundTask, n_samples: int, warm: str = "") -> ProblemSpec:
+        opts, task = bound.task.options, bound.task
+        return ProblemSpec(opts.control_points, task.duration, n_samples, tuple(float(t) for t in bound.targets.times),
+                           bound.structure, opts.objective, opts.rest_to_rest, opts.hessian, opts.max_iterations, warm)
 
-        def spec(n: int, warm_phase: bool = False) -> ProblemSpec:
-            return ProblemSpec(opts.control_points, task.duration, n, target_times, bound.structure, opts.objective,
-                               opts.rest_to_rest, opts.hessian, opts.max_iterations, warm_phase)
+    def _duals(self, bound: BoundTask, warm_start: Any) -> tuple[np.ndarray, np.ndarray] | None:
+        """The multipliers of a previous result's full-grid solve, where that solve had the shape of this one
+        (the same grid, target times, loads' structure, options) and of this model's layout."""
+        state = getattr(warm_start, "state", None)
+        if state is None:
+            return None
+        spec, layout_key, lam_x, lam_g = state
+        if spec != self._spec(bound, len(bound.task.times)) or layout_key != layout(bound.model).key:
+            return None
+        return lam_x, lam_g
 
+    def _problems(self, bound: BoundTask, warm: bool, duals: bool = False) -> dict[str, NLP | None]:
+        """The NLPs a solve needs: for a warm start the full grid, from the previous solve's duals where they fit
+        (duals) or polishing its control points with a small barrier; the coarse and full grids for a cold start
+        and for every multistart beyond the first."""
+        opts, model = bound.task.options, bound.model
+        n_samples = len(bound.task.times)
         coarse_n = opts.coarse_samples if 3 <= opts.coarse_samples < n_samples else 0
         cold = not warm or opts.multistart > 1
-        return {"warm": nlp_for(model, spec(n_samples, True)) if warm else None,
-                "full": nlp_for(model, spec(n_samples)) if cold else None,
-                "coarse": nlp_for(model, spec(coarse_n)) if coarse_n and cold else None}
+        return {"warm": nlp_for(model, self._spec(bound, n_samples, "duals" if duals else "polish")) if warm else None,
+                "full": nlp_for(model, self._spec(bound, n_samples)) if cold else None,
+                "coarse": nlp_for(model, self._spec(bound, coarse_n)) if coarse_n and cold else None}
 
     def _solve_from(self, bound: BoundTask, spline: BSpline, problems: dict[str, NLP | None], k: int,
-                    P: np.ndarray, params: np.ndarray, progress: Progress | None) -> tuple[Evaluation, int]:
+                    P: np.ndarray, params: np.ndarray, progress: Progress | None,
+                    duals: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[Evaluation, int]:
         """Start k: a warm start polishes on the full grid only; a cold one solves the coarse grid, then the full."""
         phases = (("full", problems["warm"]),) if k == 0 and problems["warm"] is not None else (
             ("coarse", problems["coarse"]), ("full", problems["full"]))
         phase_iterations: dict[str, int] = {}
         stats: dict = {}
+        state = None
         for phase, nlp in phases:
             if nlp is None:
                 continue
@@ -164,13 +182,16 @@ class Predictor:
                     return False
                 return not self._cancel.is_set()
 
-            P, stats, stopped = nlp.solve(bound.model, P, params, bound.load_parameters, bound.q_init, report)
+            P, stats, stopped, end = nlp.solve(bound.model, P, params, bound.load_parameters, bound.q_init, report,
+                                               duals if nlp.spec.warm == "duals" else None)
+            if phase == "full":
+                state = (self._spec(bound, nlp.N), layout(bound.model).key, end[1], end[2])
             phase_iterations[phase] = int(stats.get("iter_count", 0))
             if stopped or self._cancel.is_set():
                 raise PredictionCancelled("the solve was stopped on request")
         ev = evaluate(bound, spline, P)
         status = str(stats.get("return_status", "unknown"))
-        ev.solver = {"status": status, "start": k, "iterations": phase_iterations,
+        ev.solver = {"status": status, "start": k, "iterations": phase_iterations, "state": state,
                      "converged": bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"}
         return ev, sum(phase_iterations.values())
 

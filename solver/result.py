@@ -35,6 +35,9 @@ class Result:
     """A predicted motion with its torques, energy, hand path, constraint check and solver report."""
 
     data: dict = field(repr=False)
+    # the solver's final state (ProblemSpec, layout key, lam_x, lam_g), in memory only: a warm start after a small design
+    # change starts from it (solver/predictor.py)
+    state: Any = field(default=None, repr=False, compare=False)
 
     # ---- the keys scripts rely on, as arrays ------------------------------------------------------------
     @property

@@ -144,6 +144,21 @@ def test_warm_resolve_returns_the_same_motion(model, results):
     assert again.solver["iterations"] < r.solver["iterations"]
 
 
+def test_warm_resolve_after_a_design_change_starts_from_the_duals(model, results):
+    """A Result in memory keeps the solver's multipliers: after the end target moved 5 cm, the warm re-solve (grip
+    moved onto the new target first, then IPOPT from the previous primal-dual state) meets the new target in well
+    under half the iterations of the first solve."""
+    task, r = results["biceps_curl_1kg"]
+    assert r.state is not None and Result.from_dict(r.data).state is None      # memory only, never in the file
+    d = task.to_dict()
+    d["waypoints"][-1]["position"][1] += 0.05
+    moved = predict(Task.from_dict(d), model, warm_start=r)
+    assert moved.success
+    assert np.all(np.asarray(moved.hand["error"]) <= np.asarray(moved.hand["tolerance"]) + 1e-6)
+    assert moved.hand["target"][-1][1] == pytest.approx(r.hand["target"][-1][1] + 0.05)
+    assert moved.solver["iterations"] < 0.5 * r.solver["iterations"]
+
+
 def test_result_file_round_trip_and_csv(results, tmp_path):
     _, r = results["lever_pull_10N"]
     path = tmp_path / "r.json"

@@ -10,10 +10,11 @@ import numpy as np
 from ..bind import BoundTask
 from ..bspline import BSpline
 from ..ik import holding_posture, posture_for
+from ..kinematics import end_effector_position, jacobian
 from ..result import Result
 from ..task import TaskError
 
-__all__ = ["GUESS_ANCHORS", "cold_start", "warm_start_points", "pinned", "perturbed_starts"]
+__all__ = ["GUESS_ANCHORS", "cold_start", "warm_start_points", "pinned", "perturbed_starts", "onto_targets"]
 
 GUESS_ANCHORS = 6      # start-guess postures per task duration between consecutive hand targets
 
@@ -100,4 +101,36 @@ def warm_start_points(warm_start: Any, spline: BSpline, times: np.ndarray, n_dof
     P = np.asarray(warm_start, float)
     if P.shape != (spline.n_control, n_dof):
         raise TaskError(f"warm_start must be a Result or control points of shape ({spline.n_control}, {n_dof})")
+    return P
+
+
+def onto_targets(bound: BoundTask, spline: BSpline, P: np.ndarray, steps: int = 2) -> np.ndarray:
+    """Control points moved the least (in the least-squares sense) so that the grip meets the bound task's targets:
+    Gauss-Newton steps on the grip positions at the target times, keeping the rest ties and a fixed start
+    posture. For a warm start after a target moved: IPOPT then starts feasible for the hand."""
+    model, opts, targets = bound.model, bound.task.options, bound.targets
+    ncp, n = P.shape
+    B = spline.basis(targets.times)                                   # (targets, ncp)
+    eye = np.eye(n)
+    ties = []
+    if opts.rest_to_rest:
+        for a, b in ((0, 1), (ncp - 2, ncp - 1)):
+            row = np.zeros((n, ncp * n))
+            row[:, a * n:(a + 1) * n], row[:, b * n:(b + 1) * n] = -eye, eye
+            ties.append(row)
+    if bound.q_init is not None:
+        row = np.zeros((n, ncp * n))
+        row[:, :n] = eye
+        ties.append(row)
+    P = P.copy()
+    for _ in range(steps):
+        q = B @ P
+        grip = end_effector_position(model, q).reshape(-1, 3)
+        r = (targets.points - grip).ravel()
+        if np.abs(r).max() < 1e-9:
+            break
+        A = np.vstack([jacobian(model, qk, n, model.end_effector)[:3] @ np.kron(B[k], eye) for k, qk in enumerate(q)])
+        M = np.vstack([A] + ties)
+        rhs = np.r_[r, np.zeros(M.shape[0] - A.shape[0])]
+        P = P + np.linalg.lstsq(M, rhs, rcond=None)[0].reshape(ncp, n)
     return P

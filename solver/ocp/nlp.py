@@ -60,7 +60,9 @@ class ProblemSpec:
     rest: bool
     hessian: str
     max_iterations: int
-    warm: bool = False       # started from a previous optimum: a small barrier keeps IPOPT close to it
+    # "" a cold solve; "polish": from a previous optimum's control points, a tiny barrier keeps IPOPT close to it;
+    # "duals": from a previous solve's primal and dual state (warm_start_init_point), after a design change
+    warm: str = ""
 
 
 def nlp_for(model: Model, spec: ProblemSpec) -> NLP:
@@ -219,8 +221,12 @@ class NLP:
                 "mumps_permuting_scaling": 0, "mumps_scaling": 0,
             },
         }
-        if spec.warm:
+        if spec.warm == "polish":
             opts["ipopt"].update(mu_init=1e-6, bound_push=1e-9, bound_frac=1e-9)
+        elif spec.warm == "duals":           # the research note's warm-start settings (iterations by mu_init, push)
+            opts["ipopt"].update(warm_start_init_point="yes", mu_init=1e-3, warm_start_bound_push=1e-3,
+                                 warm_start_bound_frac=1e-3, warm_start_slack_bound_push=1e-3,
+                                 warm_start_slack_bound_frac=1e-3, warm_start_mult_bound_push=1e-3)
         if spec.hessian == "exact":
             opts["hess_lag"] = self.hess_fun
         return opts
@@ -248,12 +254,16 @@ class NLP:
                 "ubg": np.r_[ubg_rows, np.ones(self.nt), np.tile(upper, N), np.zeros(n_rest)]}
 
     def solve(self, model: Model, P0: np.ndarray, params: np.ndarray, load_p: np.ndarray, q_init: np.ndarray | None,
-              report: Report | None) -> tuple[np.ndarray, dict, bool]:
+              report: Report | None, duals: tuple[np.ndarray, np.ndarray] | None = None
+              ) -> tuple[np.ndarray, dict, bool, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Run IPOPT for `model` (a model of this NLP's layout) from control points P0 with parameters `params`
-        (parameters()). Returns (control points, IPOPT stats, stopped on request). Thread-safe."""
+        (parameters()), and, for a "duals" NLP, the multipliers (lam_x, lam_g) of a previous solve of the same
+        shape. Returns (control points, IPOPT stats, stopped on request, (x, lam_x, lam_g) at the end).
+        Thread-safe."""
         b = self.bounds(model, q_init)
         lbx, ubx, lbg, ubg = b["lbx"], b["ubx"], b["lbg"], b["ubg"]
         x0 = np.clip(self.lifted(P0, load_p, values(model)), lbx, ubx)
+        start = {"lam_x0": duals[0], "lam_g0": duals[1]} if duals is not None else {}
 
         def on_iteration(it: int, f: float, x: np.ndarray, g: np.ndarray) -> bool:
             def infeasibility() -> float:
@@ -264,11 +274,12 @@ class NLP:
         outer, _active.state = getattr(_active, "state", None), state
         try:
             with self.solvers.checkout() as (solver, _):
-                sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **start)
                 stats = dict(solver.stats())
         finally:
             _active.state = outer
-        return self.split(np.array(sol["x"]).ravel()), stats, state.stopped
+        x = np.array(sol["x"]).ravel()
+        return self.split(x), stats, state.stopped, (x, np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel())
 
     def split(self, x: np.ndarray) -> np.ndarray:
         """Control points (n_control, n) from a decision vector."""
