@@ -9,6 +9,8 @@
     body --sex SEX (--percentile P | --stature M --mass KG) [-o FILE.toml]
                                                            a body of the family: stature, mass, segments,
                                                            strengths; -o writes it as a rig file
+    serve                                                  a persistent solver: JSON lines on stdin and stdout
+                                                           (solve, warm re-solve, cancel, shutdown)
     summary                                                the model and the torques of a sample posture
     dh                                                     the derived Denavit-Hartenberg table (Markdown)
 
@@ -286,6 +288,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                              "whatever the size) or size (scaled by mass and stature)")
     b.add_argument("--strength-percentile", type=float, default=50.0, help="strength percentile, 1..99 (default 50)")
     b.add_argument("-o", "--output", help="write the body as a rig file (santos-rig/1 TOML)")
+    sub.add_parser("serve", help="a persistent solver process: JSON-line requests on stdin, answers on stdout")
     sub.add_parser("summary", help="print the model and the joint torques of a sample posture")
     sub.add_parser("dh", help="print the derived Denavit-Hartenberg table (Markdown)")
     args = parser.parse_args(argv)
@@ -299,4 +302,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return cmd_assess(args)
     if args.command == "body":
         return cmd_body(args)
+    if args.command == "serve":
+        from .serve import main as serve
+        return serve()
     return cmd_model(args)
