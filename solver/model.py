@@ -102,7 +102,7 @@ class Model:
     @property
     def body_name(self) -> str | None:
         """The body's name ("female-5", ...) for a body of the family, else None."""
-        return self.name.removeprefix("santos21 ") if self.body is not None else None
+        return self.body.get("name") if self.body is not None else None
 
     @cached_property
     def fingerprint(self) -> str:
