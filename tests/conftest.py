@@ -16,6 +16,10 @@ from pathlib import Path
 # which local optimum IPOPT reaches, so the linear algebra must not depend on the caller's thread settings.
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ[_var] = "1"
+# The CasADi VM kernels for the suite, in its own kernel cache: a background compile per load structure would
+# load the two cores for minutes. tests/test_compiled.py sets its own mode and cache to test compiled kernels.
+os.environ.setdefault("SANTOS_KERNELS", "vm")
+os.environ.setdefault("SANTOS_CACHE_DIR", tempfile.mkdtemp(prefix="santos_cache_"))
 # Blender's user folder (config, extensions) for the bpy tests: set before bpy is first imported
 os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="santos_blender_user_")
 

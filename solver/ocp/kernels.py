@@ -5,11 +5,12 @@ w = [q, qd, qdd, y] (rad, rad/s, rad/s^2; y the split variables of the metabolic
 the body: the model's numbers (params.values), an input like the loads.
 
 Built once per layout (every body of the family shares them), load structure and objective, and shared by the
-coarse and full grids.
+coarse and full grids. The derivative kernels are built only when used: where their compiled C is in the disk
+cache (compiled.py), the NLP loads that instead and never differentiates here.
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from functools import cached_property
 
 import casadi as ca
 
@@ -18,59 +19,88 @@ from ..dynamics import LOAD_PARAMS, inverse_dynamics_sx
 from ..kinematics import frames_sx
 from ..model import Model
 from ..params import layout, symbolic
+from . import compiled
 
-__all__ = ["SampleKernels", "sample_kernels"]
+__all__ = ["SampleKernels", "sample_kernels", "COMPILED"]
 
-
-class SampleKernels(NamedTuple):
-    """node_val (w, loads, body) -> c; node_jac -> (c, dc/dw); node_hess (w, loads, mu, sw, body) -> Hessian of
-    mu.c + sw e; node_obj -> (e, de/dw) the effort; tau (w, loads, body) -> joint torques; hand_jac
-    (q, target, body) -> (d, dd/dq) and hand_hess (q, target, lam, body) -> lam d2d/dq2 with d the squared
-    grip-target distance over the squared tolerance."""
-
-    node_val: ca.Function
-    node_jac: ca.Function
-    node_hess: ca.Function
-    node_obj: ca.Function
-    tau: ca.Function
-    hand_jac: ca.Function
-    hand_hess: ca.Function
+# the kernels worth compiling: those of the Hessian and the Jacobian (CasADi never differentiates them; the
+# kernels inside g and f stay in the VM, since an external function carries no derivatives)
+COMPILED = ("node_jac", "node_hess", "hand_hess")
 
 
 def sample_kernels(model: Model, structure: tuple[tuple[int, str], ...], objective: str) -> SampleKernels:
-    """The kernels for `model`, loads of `structure` ((link, frame) per load) and `objective`."""
-    return cached(layout(model).key, ("kernels", structure, objective), lambda: _build(model, structure, objective))
+    """The kernels for `model`'s layout, loads of `structure` ((link, frame) per load) and `objective`."""
+    return cached(layout(model).key, ("kernels", structure, objective),
+                  lambda: SampleKernels(model, structure, objective))
 
 
-def _build(model: Model, structure: tuple[tuple[int, str], ...], objective: str) -> SampleKernels:
-    view, body = symbolic(model)
-    n, nl = model.n_dof, len(structure)
-    metab = objective == "metabolic"
-    ny = 4 * n if metab else 0
-    m = 2 * n if metab else n
-    w = ca.SX.sym("w", 3 * n + ny)
-    q, qd, qdd, y = w[:n], w[n:2 * n], w[2 * n:3 * n], w[3 * n:]
-    loads = ca.SX.sym("loads", LOAD_PARAMS, nl)
-    tau = inverse_dynamics_sx(view, q, qd, qdd, structure, loads, 1.0)
-    if metab:
-        t_pos, t_neg, p_pos, p_neg = y[:n], y[n:2 * n], y[2 * n:3 * n], y[3 * n:]
-        c = ca.vertcat(tau - (t_pos - t_neg), (t_pos - t_neg) * qd - (p_pos - p_neg))
-        effort = ca.SX(0)
-    else:
-        c = tau
-        tmax = ca.if_else(tau >= 0, view.torque_pos, view.torque_neg)
-        effort = ca.sumsqr(tau / tmax)
-    mu, sw = ca.SX.sym("mu", m), ca.SX.sym("sw")
-    q_hand, target, lam = ca.SX.sym("q", n), ca.SX.sym("target", 4), ca.SX.sym("lam")
-    T = frames_sx(view, q_hand)[-1]
-    grip = T[:3, :3] @ view.end_effector + T[:3, 3]
-    d = ca.sumsqr(grip - target[:3]) * target[3]              # squared distance / tolerance^2
-    return SampleKernels(
-        node_val=ca.Function("node_val", [w, loads, body], [c]),
-        node_jac=ca.Function("node_jac", [w, loads, body], [c, ca.jacobian(c, w)]),
-        node_hess=ca.Function("node_hess", [w, loads, mu, sw, body],
-                              [ca.hessian(ca.dot(mu, c) + sw * effort, w)[0]]),
-        node_obj=ca.Function("node_obj", [w, loads, body], [effort, ca.gradient(effort, w)]),
-        tau=ca.Function("tau", [w, loads, body], [tau]),
-        hand_jac=ca.Function("hand_jac", [q_hand, target, body], [d, ca.gradient(d, q_hand).T]),
-        hand_hess=ca.Function("hand_hess", [q_hand, target, lam, body], [lam * ca.hessian(d, q_hand)[0]]))
+class SampleKernels:
+    """node_val (w, loads, body) -> c; node_jac -> (c, dc/dw); node_hess (w, loads, mu, sw, body) -> Hessian of
+    mu.c + sw e; node_obj -> (e, de/dw) the effort; tau (w, loads, body) -> joint torques; hand_jac
+    (q, target, body) -> (d, dd/dq) and hand_hess (q, target, lam, body) -> lam d2d/dq2 with d the squared
+    grip-target distance over the squared tolerance. fast(name) is a kernel of COMPILED as loaded compiled C
+    where the disk cache has it, else the VM's."""
+
+    def __init__(self, model: Model, structure: tuple[tuple[int, str], ...], objective: str) -> None:
+        view, body = symbolic(model)
+        n, nl = model.n_dof, len(structure)
+        metab = objective == "metabolic"
+        ny = 4 * n if metab else 0
+        self.m = 2 * n if metab else n
+        w = ca.SX.sym("w", 3 * n + ny)
+        q, qd, qdd, y = w[:n], w[n:2 * n], w[2 * n:3 * n], w[3 * n:]
+        loads = ca.SX.sym("loads", LOAD_PARAMS, nl)
+        tau = inverse_dynamics_sx(view, q, qd, qdd, structure, loads, 1.0)
+        if metab:
+            t_pos, t_neg, p_pos, p_neg = y[:n], y[n:2 * n], y[2 * n:3 * n], y[3 * n:]
+            c = ca.vertcat(tau - (t_pos - t_neg), (t_pos - t_neg) * qd - (p_pos - p_neg))
+            effort = ca.SX(0)
+        else:
+            c = tau
+            tmax = ca.if_else(tau >= 0, view.torque_pos, view.torque_neg)
+            effort = ca.sumsqr(tau / tmax)
+        q_hand, target = ca.SX.sym("q", n), ca.SX.sym("target", 4)
+        T = frames_sx(view, q_hand)[-1]
+        grip = T[:3, :3] @ view.end_effector + T[:3, 3]
+        d = ca.sumsqr(grip - target[:3]) * target[3]              # squared distance / tolerance^2
+        self._w, self._loads, self._body, self._tau, self._c, self._effort = w, loads, body, tau, c, effort
+        self._q_hand, self._target, self._d = q_hand, target, d
+        self.node_val = ca.Function("node_val", [w, loads, body], [c])
+        self.tau = ca.Function("tau", [w, loads, body], [tau])
+        self.hand_jac = ca.Function("hand_jac", [q_hand, target, body], [d, ca.gradient(d, q_hand).T])
+        # what each derivative kernel is derived from: its cache key in compiled.py
+        mu, sw, lam = ca.SX.sym("mu", self.m), ca.SX.sym("sw"), ca.SX.sym("lam")
+        self._mu, self._sw, self._lam = mu, sw, lam
+        node_base = ca.Function("node_base", [w, loads, mu, sw, body], [c, effort]).serialize()
+        hand_base = ca.Function("hand_base", [q_hand, target, lam, body], [d]).serialize()
+        self.recipes = {"node_jac": node_base, "node_hess": node_base, "hand_hess": hand_base}
+
+    @cached_property
+    def node_jac(self) -> ca.Function:
+        return ca.Function("node_jac", [self._w, self._loads, self._body], [self._c, ca.jacobian(self._c, self._w)])
+
+    @cached_property
+    def node_hess(self) -> ca.Function:
+        lagrangian = ca.dot(self._mu, self._c) + self._sw * self._effort
+        return ca.Function("node_hess", [self._w, self._loads, self._mu, self._sw, self._body],
+                           [ca.hessian(lagrangian, self._w)[0]])
+
+    @cached_property
+    def node_obj(self) -> ca.Function:
+        return ca.Function("node_obj", [self._w, self._loads, self._body],
+                           [self._effort, ca.gradient(self._effort, self._w)])
+
+    @cached_property
+    def hand_hess(self) -> ca.Function:
+        return ca.Function("hand_hess", [self._q_hand, self._target, self._lam, self._body],
+                           [self._lam * ca.hessian(self._d, self._q_hand)[0]])
+
+    def compiled(self) -> dict[str, ca.Function]:
+        """The kernels of COMPILED whose compiled C is in the disk cache (in compiled.py's "compiled" mode,
+        compiled now; in "auto" mode, those missing are compiled in the background for a later build)."""
+        return compiled.kernels({name: (self.recipes[name], lambda name=name: getattr(self, name))
+                                 for name in COMPILED})
+
+    def fast(self, name: str, found: dict[str, ca.Function]) -> ca.Function:
+        """Kernel `name`: from `found` (compiled()) where it is there, else the VM's. Same numbers either way."""
+        return found.get(name) or getattr(self, name)

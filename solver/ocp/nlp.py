@@ -22,7 +22,6 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
@@ -36,6 +35,7 @@ from ..energy import heat_coefficients, trapezoid_weights
 from ..model import Model
 from ..params import layout, values
 from .kernels import sample_kernels
+from .spec import ProblemSpec
 
 __all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS"]
 
@@ -47,27 +47,11 @@ THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaf
 Report = Callable[[int, float, Callable[[], float]], bool]
 
 
-@dataclass(frozen=True)
-class ProblemSpec:
-    """Everything that shapes the NLP graph; values (targets, loads, tolerances, bounds) are inputs."""
-
-    n_control: int
-    duration: float
-    n_samples: int
-    target_times: tuple[float, ...]
-    structure: tuple[tuple[int, str], ...]
-    objective: str
-    rest: bool
-    hessian: str
-    max_iterations: int
-    # "" a cold solve; "polish": from a previous optimum's control points, a tiny barrier keeps IPOPT close to it;
-    # "duals": from a previous solve's primal and dual state (warm_start_init_point), after a design change
-    warm: str = ""
-
-
 def nlp_for(model: Model, spec: ProblemSpec) -> NLP:
-    """The NLP of `spec` for `model`'s layout, built once per layout and spec (every body of the family shares it)."""
-    return cached(layout(model).key, ("nlp", spec), lambda: NLP(model, spec))
+    """The NLP of `spec` for `model`'s layout, built once per layout, spec and set of compiled kernels (every body
+    of the family shares it; once a background compile lands, the next call builds it anew on the compiled C)."""
+    found = sample_kernels(model, spec.structure, spec.objective).compiled()
+    return cached(layout(model).key, ("nlp", spec, tuple(sorted(found))), lambda: NLP(model, spec, found))
 
 
 def _dm(a: sps.spmatrix | np.ndarray) -> ca.DM:
@@ -97,7 +81,7 @@ _active = threading.local()          # .state: the _SolveState of the solve runn
 class NLP:
     """One NLP structure (ProblemSpec) for one model's numbers: kernels, derivative functions, the IPOPT solver."""
 
-    def __init__(self, model: Model, spec: ProblemSpec) -> None:
+    def __init__(self, model: Model, spec: ProblemSpec, compiled: dict[str, ca.Function] | None = None) -> None:
         self.spec = spec
         n, N, ncp = model.n_dof, spec.n_samples, spec.n_control
         self.metabolic = spec.objective == "metabolic"
@@ -113,7 +97,9 @@ class NLP:
         self.n_body = layout(model).size
         self.n_params = LOAD_PARAMS * self.nl + 4 * self.nt + self.n_body + 2 * n
         self.kernels = sample_kernels(model, spec.structure, spec.objective)
-        self.nw = self.kernels.node_jac.size1_in(0)
+        self.compiled = tuple(sorted(compiled or {}))        # the kernels running as compiled C (ocp/compiled.py)
+        self._found = dict(compiled or {})
+        self.nw = self.kernels.node_val.size1_in(0)
         self._linear_maps()
         self._functions()
         self.solvers = SolverPool(self._make_solver)
@@ -177,7 +163,8 @@ class NLP:
         q_targets = ca.reshape(target_q_map @ X, n, nt)
         dist = k.hand_jac.map(nt)(q_targets, targets, body)[0] if nt else ca.MX(1, 0)
         g = ca.vertcat(ca.vec(k.node_val.map(N, *par)(w, loads, body)), dist.T, q_map @ X, rest_map @ X)
-        rows, rows_jac = k.node_jac.map(N, *par)(w, loads, body)
+        node_jac, node_hess, hand_hess = (k.fast(name, self._found) for name in ("node_jac", "node_hess", "hand_hess"))
+        rows, rows_jac = node_jac.map(N, *par)(w, loads, body)
         dist_j, dist_grad = k.hand_jac.map(nt)(q_targets, targets, body) if nt else (ca.MX(1, 0), ca.MX(1, 0))
         g_with_jac = ca.vertcat(ca.vec(rows), dist_j.T, q_map @ X, rest_map @ X)
         jac = ca.vertcat(_blockdiag(rows_jac, nw) @ sample_map,
@@ -193,10 +180,10 @@ class NLP:
             grad = sample_map.T @ ca.vec(effort_grad @ ca.diag(ca.DM(self.weights)))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
         mu = ca.reshape(lam_g[:m * N], m, N)
-        sample_hessians = k.node_hess.map(N, *par)(w, loads, mu, lam_f * ca.DM(self.weights).T, body)
+        sample_hessians = node_hess.map(N, *par)(w, loads, mu, lam_f * ca.DM(self.weights).T, body)
         H = sample_map.T @ _blockdiag(sample_hessians, nw) @ sample_map
         if nt:
-            target_hessians = k.hand_hess.map(nt)(q_targets, targets, lam_g[m * N:m * N + nt].T, body)
+            target_hessians = hand_hess.map(nt)(q_targets, targets, lam_g[m * N:m * N + nt].T, body)
             H = H + target_q_map.T @ _blockdiag(target_hessians, n) @ target_q_map
         self._X, self._p, self._f, self._g = X, p, f, g
         self.g_fun = ca.Function("g", [X, p], [g])

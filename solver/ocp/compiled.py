@@ -1,0 +1,187 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Kernels as compiled C, cached on disk and loaded with casadi.external: the same numbers as the CasADi VM
+(bit for bit, tests/test_compiled.py), at 2-4x the speed of the Hessian and Jacobian kernels.
+
+A kernel's library lives in the user cache folder (cache_dir()), named by a sha256 of what it is derived from
+(its base function, serialized), of the derivation code (kernels.py), CasADi's version, the compiler's identity,
+the flags and the platform: any change gives a new file, never a stale one. The mode is SANTOS_KERNELS:
+    auto      (default) use a cached library; where none is cached and a C compiler exists, compile it in a
+              detached background process (niced, one kernel after another) while the VM serves this solve;
+    compiled  compile what is missing now and wait (benchmarks, tests);
+    vm        never compile, never load: the CasADi VM only.
+Where no compiler exists (CC, else cc, gcc or clang on PATH; Windows and macOS often have none) the VM serves,
+silently. -O1: -O2 compiles 10x longer for nothing more (docs/performance.md).
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import casadi as ca
+
+__all__ = ["kernels", "available", "cache_dir", "compiler", "mode", "library", "compile_now", "FLAGS", "MODES"]
+
+FLAGS = ("-O1", "-shared", "-fPIC")
+MODES = ("auto", "compiled", "vm")
+STALE_LOCK_S = 900.0           # a compile lock older than this was left by a compile that died
+_JOB = Path(__file__).with_name("cc_job.py")
+_DERIVATION = hashlib.sha256(Path(__file__).with_name("kernels.py").read_bytes()).hexdigest()
+_loaded: dict[Path, ca.Function] = {}
+_lock = threading.Lock()
+
+
+def mode() -> str:
+    """SANTOS_KERNELS, checked."""
+    value = os.environ.get("SANTOS_KERNELS", "auto").strip().lower() or "auto"
+    if value not in MODES:
+        raise ValueError(f"SANTOS_KERNELS={value!r}: expected one of {', '.join(MODES)}")
+    return value
+
+
+def cache_dir() -> Path:
+    """The folder of compiled kernels: SANTOS_CACHE_DIR/kernels, else the platform's user cache folder."""
+    root = os.environ.get("SANTOS_CACHE_DIR")
+    if root:
+        return Path(root) / "kernels"
+    if sys.platform == "win32":
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "santos-ergonomics" / "kernels"
+
+
+@functools.lru_cache(maxsize=4)
+def _compiler(cc_env: str | None, path: str | None) -> tuple[str, str] | None:
+    cc = cc_env or next((found for name in ("cc", "gcc", "clang") if (found := shutil.which(name, path=path))), None)
+    if not cc:
+        return None
+    try:
+        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=20)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if out.returncode != 0 or not out.stdout.strip():
+        return None
+    return cc, out.stdout.strip().splitlines()[0]
+
+
+def compiler() -> tuple[str, str] | None:
+    """(the C compiler's path, its version line), or None where there is none (CC, else cc, gcc, clang)."""
+    return _compiler(os.environ.get("CC") or None, os.environ.get("PATH"))
+
+
+def library(name: str, recipe: str, cc: tuple[str, str]) -> Path:
+    """Where kernel `name` derived from `recipe` and compiled by `cc` lives in the cache."""
+    h = hashlib.sha256()
+    for part in (name, recipe, _DERIVATION, ca.__version__, cc[1], " ".join(FLAGS), sys.platform,
+                 platform.machine()):
+        h.update(part.encode())
+        h.update(b"\0")
+    ext = ".dll" if sys.platform == "win32" else ".dylib" if sys.platform == "darwin" else ".so"
+    return cache_dir() / f"{name}-{h.hexdigest()[:32]}{ext}"
+
+
+def available(name: str, recipe: str) -> bool:
+    """Whether kernel `name`'s compiled library is cached (and would be used in this mode)."""
+    if mode() == "vm" or (cc := compiler()) is None:
+        return False
+    return library(name, recipe, cc).is_file()
+
+
+def _load(path: Path, name: str) -> ca.Function:
+    with _lock:
+        if path not in _loaded:
+            _loaded[path] = ca.external(name, str(path))
+        return _loaded[path]
+
+
+def kernels(wanted: dict[str, tuple[str, Callable[[], ca.Function]]]) -> dict[str, ca.Function]:
+    """The kernels of `wanted` ({name: (recipe, build)}) whose compiled C is cached, loaded. In "auto" mode a
+    missing one is compiled in the background for a later build; in "compiled" mode, all missing now, in
+    parallel. A library that will not load is dropped (the VM serves)."""
+    m = mode()
+    if m == "vm" or (cc := compiler()) is None:
+        return {}
+    paths = {name: library(name, recipe, cc) for name, (recipe, _) in wanted.items()}
+    missing = [name for name, path in paths.items() if not path.is_file()]
+    if missing and m == "compiled":
+        compile_now([(wanted[name][1](), paths[name]) for name in missing], cc)
+    elif missing:
+        for name in missing:
+            _compile_in_background(wanted[name][1], paths[name], cc)
+    found = {}
+    for name, path in paths.items():
+        if path.is_file():
+            try:
+                found[name] = _load(path, name)
+            except RuntimeError:
+                path.unlink(missing_ok=True)
+    return found
+
+
+def _source(fn: ca.Function, folder: Path) -> Path:
+    """fn's C source in a new file of `folder` (a name CasADi accepts: letters, digits, underscores)."""
+    fd, src = tempfile.mkstemp(prefix=fn.name() + "_", suffix=".c", dir=folder)
+    os.close(fd)
+    try:
+        gen = ca.CodeGenerator(Path(src).name, {"with_header": False})
+        gen.add(fn)
+        Path(src).write_text(gen.dump(), encoding="utf-8")
+    except BaseException:
+        Path(src).unlink(missing_ok=True)
+        raise
+    return Path(src)
+
+
+def compile_now(jobs: list[tuple[ca.Function, Path]], cc: tuple[str, str] | None = None) -> None:
+    """Compile each (function, library path) now, in parallel, and wait; raises RuntimeError on a failure."""
+    cc = cc or compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found (set CC, or install cc, gcc or clang)")
+    procs = []
+    for fn, path in jobs:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        src = _source(fn, path.parent)
+        procs.append((subprocess.Popen([sys.executable, "-I", str(_JOB), cc[0], str(src), str(path), *FLAGS],
+                                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE), path))
+    failed = []
+    for proc, path in procs:
+        err = proc.communicate()[1].decode(errors="replace").strip()
+        if proc.returncode != 0 or not path.is_file():
+            failed.append(f"{path.name}: {err[-400:] or f'exit code {proc.returncode}'}")
+    if failed:
+        raise RuntimeError("compiling kernels failed: " + "; ".join(failed))
+
+
+def _compile_in_background(build: Callable[[], ca.Function], path: Path, cc: tuple[str, str]) -> None:
+    """Start a detached, niced compile of build() into `path` unless one is under way (its lock file)."""
+    lock = path.with_suffix(".lock")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if lock.exists() and time.time() - lock.stat().st_mtime > STALE_LOCK_S:
+            lock.unlink(missing_ok=True)
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except OSError:
+        return                                 # under way elsewhere, or the cache is not writable: the VM serves
+    os.close(fd)
+    try:
+        src = _source(build(), path.parent)
+        kwargs: dict = ({"creationflags": subprocess.DETACHED_PROCESS | subprocess.CREATE_NEW_PROCESS_GROUP}
+                        if sys.platform == "win32" else {"start_new_session": True})
+        subprocess.Popen([sys.executable, "-I", str(_JOB), "--nice", "--lock", str(lock),
+                          "--serial", str(path.parent / "compile.serial"), cc[0], str(src),
+                          str(path), *FLAGS], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL, close_fds=True, **kwargs)
+    except (OSError, RuntimeError):
+        lock.unlink(missing_ok=True)

@@ -1,0 +1,48 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""ProblemSpec: everything that shapes one NLP's graph (no CasADi here, so result files can carry it)."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+__all__ = ["ProblemSpec"]
+
+
+@dataclass(frozen=True)
+class ProblemSpec:
+    """Everything that shapes the NLP graph; values (targets, loads, tolerances, bounds) are inputs."""
+
+    n_control: int
+    duration: float                 # s
+    n_samples: int
+    target_times: tuple[float, ...]  # s
+    structure: tuple[tuple[int, str], ...]
+    objective: str
+    rest: bool
+    hessian: str
+    max_iterations: int
+    # "" a cold solve; "polish": from a previous optimum's control points, a tiny barrier keeps IPOPT close to it;
+    # "duals": from a previous solve's primal and dual state (warm_start_init_point), after a design change
+    warm: str = ""
+
+    def but(self, **changes: Any) -> ProblemSpec:
+        """This spec with some fields changed."""
+        return ProblemSpec(**{**asdict(self), **changes})
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["target_times"] = list(self.target_times)
+        d["structure"] = [list(s) for s in self.structure]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ProblemSpec:
+        """From to_dict()'s form; raises ValueError (or TypeError, KeyError) on a malformed one."""
+        spec = cls(n_control=int(d["n_control"]), duration=float(d["duration"]), n_samples=int(d["n_samples"]),
+                   target_times=tuple(float(t) for t in d["target_times"]),
+                   structure=tuple((int(link), str(frame)) for link, frame in d["structure"]),
+                   objective=str(d["objective"]), rest=bool(d["rest"]), hessian=str(d["hessian"]),
+                   max_iterations=int(d["max_iterations"]), warm=str(d.get("warm", "")))
+        if spec.n_samples < 2 or spec.n_control < 4 or not spec.duration > 0:
+            raise ValueError("a problem needs at least 2 samples, 4 control points and a positive duration")
+        return spec

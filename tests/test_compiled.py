@@ -1,0 +1,130 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Kernels compiled to C (solver/ocp/compiled.py): compiled in the background while the VM serves, then the same
+numbers as the VM bit for bit, the same prediction; a broken library or a machine without a compiler falls back
+to the VM silently; a bad SANTOS_KERNELS is an input error."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver.bind import bind
+from solver.ocp import compiled
+from solver.ocp.kernels import COMPILED, sample_kernels
+from solver.ocp.nlp import nlp_for
+from solver.params import values
+from solver.predictor import Predictor
+from solver.task import Task
+
+ROOT = Path(__file__).resolve().parent.parent
+QUICK = {"schema": "santos-task/1", "name": "reach", "duration": 1.0, "time_step": 0.05,
+         "waypoints": [{"time": 0.0, "position": [0.30, 0.0, 0.30]}, {"time": 1.0, "position": [0.35, 0.25, 0.25]}],
+         "loads": [{"link": 21, "point": "grip", "mass": 2.0}], "options": {"control_points": 6}}
+
+needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on this machine")
+
+
+@pytest.fixture(scope="module")
+def kernel_cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("kernels")
+
+
+def _bound():
+    return bind(Task.from_dict(QUICK), None)
+
+
+def _spec(bound):
+    return Predictor()._spec(bound, len(bound.task.times))
+
+
+@needs_cc
+def test_auto_mode_compiles_in_the_background_while_the_vm_serves(kernel_cache, monkeypatch):
+    monkeypatch.setenv("SANTOS_CACHE_DIR", str(kernel_cache))
+    monkeypatch.setenv("SANTOS_KERNELS", "auto")
+    bound = _bound()
+    t0 = time.perf_counter()
+    nlp = nlp_for(bound.model, _spec(bound))
+    assert nlp.compiled == ()                                   # the VM serves this build
+    assert time.perf_counter() - t0 < 20                        # and it did not wait for a compiler
+    folder = kernel_cache / "kernels"
+    assert len(list(folder.glob("*.lock"))) == len(COMPILED)    # one detached compile per kernel, under way
+    deadline = time.time() + 600
+    while time.time() < deadline and len(list(folder.glob("*.so"))) < len(COMPILED):
+        time.sleep(1.0)
+    assert len(list(folder.glob("*.so"))) == len(COMPILED), sorted(p.name for p in folder.iterdir())
+    deadline = time.time() + 30                                 # each job removes its lock and source last
+    while time.time() < deadline and (list(folder.glob("*.lock")) or list(folder.glob("*.c"))):
+        time.sleep(0.2)
+    assert not list(folder.glob("*.lock")) and not list(folder.glob("*.c"))
+    again = nlp_for(bound.model, _spec(bound))                  # the next build runs on the compiled C
+    assert again is not nlp and again.compiled == tuple(sorted(COMPILED))
+
+
+@needs_cc
+def test_compiled_kernels_equal_the_vm_bit_for_bit_and_predict_the_same(kernel_cache, monkeypatch, rng):
+    monkeypatch.setenv("SANTOS_CACHE_DIR", str(kernel_cache))
+    monkeypatch.setenv("SANTOS_KERNELS", "compiled")           # compiles what is missing (nothing, after the above)
+    bound = _bound()
+    k = sample_kernels(bound.model, bound.structure, "metabolic")
+    found = k.compiled()
+    assert sorted(found) == sorted(COMPILED)
+    body = values(bound.model)
+    loads = np.asarray(bound.load_parameters, float).reshape(k.node_val.size_in(1))
+    for name in COMPILED:
+        vm, cc = getattr(k, name), found[name]
+        for _ in range(3):
+            args = [rng.standard_normal(vm.size_in(i)) for i in range(vm.n_in())]
+            args[-1] = body
+            if name != "hand_hess":
+                args[1] = loads
+            a, b = vm(*args), cc(*args)
+            for x, y in zip(a if isinstance(a, (list, tuple)) else [a], b if isinstance(b, (list, tuple)) else [b]):
+                assert np.array_equal(np.array(x), np.array(y)), name
+
+    with_cc = Predictor().predict(Task.from_dict(QUICK), assessment=False)
+    monkeypatch.setenv("SANTOS_KERNELS", "vm")
+    with_vm = Predictor().predict(Task.from_dict(QUICK), assessment=False)
+    assert nlp_for(bound.model, _spec(bound)).compiled == ()
+    assert with_cc.solver["iterations"] == with_vm.solver["iterations"]
+    assert np.allclose(with_cc.q, with_vm.q, rtol=0, atol=1e-12) and abs(with_cc.total_J - with_vm.total_J) < 1e-9
+
+
+@needs_cc
+def test_a_broken_library_is_dropped_and_the_vm_serves(tmp_path, monkeypatch):
+    monkeypatch.setenv("SANTOS_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("SANTOS_KERNELS", "auto")
+    bound = _bound()
+    k = sample_kernels(bound.model, bound.structure, "metabolic")
+    path = compiled.library("hand_hess", k.recipes["hand_hess"], compiled.compiler())
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"not a shared library")
+    for name in COMPILED:                                       # no background compiles in this test
+        compiled.library(name, k.recipes[name], compiled.compiler()).with_suffix(".lock").touch()
+    assert "hand_hess" not in k.compiled() and not path.exists()
+
+
+def _cli(tmp_path: Path, env: dict) -> subprocess.CompletedProcess:
+    task = tmp_path / "task.json"
+    task.write_text(json.dumps(QUICK))
+    return subprocess.run([sys.executable, "-m", "solver", "predict", str(task), "-o", str(tmp_path / "r.json"),
+                           "--quiet"], cwd=ROOT, capture_output=True, text=True, env={**os.environ, **env})
+
+
+def test_a_machine_without_a_compiler_still_predicts(tmp_path):
+    cache = tmp_path / "cache"
+    r = _cli(tmp_path, {"SANTOS_KERNELS": "auto", "SANTOS_CACHE_DIR": str(cache), "CC": str(tmp_path / "no-cc")})
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "r.json").read_text())["solver"]["success"]
+    assert not cache.exists() or not any(cache.rglob("*"))      # nothing compiled, nothing started
+
+
+def test_a_bad_kernel_mode_is_an_input_error(tmp_path):
+    r = _cli(tmp_path, {"SANTOS_KERNELS": "fastest"})
+    assert r.returncode == 2 and "SANTOS_KERNELS='fastest'" in r.stderr and "auto, compiled, vm" in r.stderr
+    assert not (tmp_path / "r.json").exists()
