@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Benchmark: re-solving after a design change, in a warm process. Per example: a cold predict(), then warm
-re-solves from its result after the end target moved up 2 cm and 5 cm and after the load grew 20 %. With
---compare TREE the same in another checkout, in turn, so both see the same machine load.
+re-solves from its result after the end target moved up 2 cm and 5 cm and after the load grew 20 %, each with
+the time to its coarse preview where the tree has previews. With --compare TREE the same in another checkout, in
+turn, so both see the same machine load. The kernels follow SANTOS_KERNELS (ocp/compiled.py) in both trees.
 
-    python bench/bench_warm.py [--examples biceps_curl_1kg,lever_pull_10N] [--compare TREE]
+    python bench/bench_warm.py [--examples biceps_curl_1kg,...] [--compare TREE]
 Not a test: it prints figures; docs/performance.md records them.
 """
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 CHILD = r"""
-import copy, json, os, sys, time
+import copy, inspect, json, os, sys, time
 import numpy as np
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(var, "1")
@@ -26,8 +27,14 @@ from solver.task import Task
 name = sys.argv[2]
 d = json.load(open(os.path.join(sys.argv[1], "solver", "examples", name + ".json")))
 p = Predictor()
-t = time.perf_counter(); r = p.predict(Task.from_dict(d), assessment=False); cold = time.perf_counter() - t
-print(f"{sys.argv[3]:<6} {name:<17} {'cold':<11} {cold:>7.2f} {r.solver['iterations']:>6} {r.total_J:>9.2f} yes")
+has_preview = "preview" in inspect.signature(p.predict).parameters
+seen = []
+kw = {"preview": lambda res: seen.append(time.perf_counter())} if has_preview else {}
+def shown(t0):
+    return f"{seen[-1] - t0:>7.2f}" if seen and seen[-1] > t0 else f"{'-':>7}"
+t = time.perf_counter(); r = p.predict(Task.from_dict(d), assessment=False, **kw); cold = time.perf_counter() - t
+print(f"{sys.argv[3]:<6} {name:<17} {'cold':<11} {cold:>7.2f} {shown(t)} {r.solver['iterations']:>6} "
+      f"{r.total_J:>9.2f} yes")
 for label, kind, x in (("end +2 cm", "wp", 0.02), ("end +5 cm", "wp", 0.05), ("load +20 %", "load", 1.2)):
     d2 = copy.deepcopy(d)
     if kind == "wp":
@@ -36,19 +43,19 @@ for label, kind, x in (("end +2 cm", "wp", 0.02), ("end +5 cm", "wp", 0.05), ("l
         for l in d2["loads"]:
             l["mass"] = l.get("mass", 0.0) * x
             l["force"] = [f * x for f in l.get("force", [0, 0, 0])]
-    t = time.perf_counter(); w = p.predict(Task.from_dict(d2), warm_start=r, assessment=False)
+    t = time.perf_counter(); w = p.predict(Task.from_dict(d2), warm_start=r, assessment=False, **kw)
     dt = time.perf_counter() - t
-    print(f"{sys.argv[3]:<6} {name:<17} {label:<11} {dt:>7.2f} {w.solver['iterations']:>6} {w.total_J:>9.2f} "
-          f"{'yes' if w.success else 'NO'}", flush=True)
+    print(f"{sys.argv[3]:<6} {name:<17} {label:<11} {dt:>7.2f} {shown(t)} {w.solver['iterations']:>6} "
+          f"{w.total_J:>9.2f} {'yes' if w.success else 'NO'}", flush=True)
 """
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--examples", default="biceps_curl_1kg,lever_pull_10N")
+    ap.add_argument("--examples", default="biceps_curl_1kg,biceps_curl_25kg,lever_pull_10N,lever_pull_500N")
     ap.add_argument("--compare", type=Path)
     args = ap.parse_args()
-    print(f"{'tree':<6} {'example':<17} {'solve':<11} {'wall s':>7} {'iters':>6} {'J':>9} ok")
+    print(f"{'tree':<6} {'example':<17} {'solve':<11} {'wall s':>7} {'preview':>7} {'iters':>6} {'J':>9} ok")
     for name in args.examples.split(","):
         for label, tree in [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else []):
             out = subprocess.run([sys.executable, "-c", CHILD, str(tree), name, label], capture_output=True, text=True,

@@ -100,8 +100,20 @@ def _load(task_path: str) -> tuple[Task, Model]:
     return task, model_for(task)
 
 
+def _kernel_mode_error() -> str | None:
+    """The problem with SANTOS_KERNELS, if its value is not a mode (solver/ocp/compiled.py)."""
+    from .ocp.compiled import mode
+    try:
+        mode()
+    except ValueError as e:
+        return str(e)
+    return None
+
+
 def cmd_predict(args: argparse.Namespace) -> int:
     quiet = args.quiet
+    if (problem := _kernel_mode_error()) is not None:
+        return _error("invalid_input", problem, EXIT_INVALID, quiet)
     for out in filter(None, (args.output, args.csv)):
         parent = Path(out).resolve().parent
         if not parent.is_dir():
@@ -154,7 +166,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
         detail = "; ".join(violated) if violated else f"IPOPT ended with {result.solver['status']}"
         return _error("failed", f"the solve failed: {detail}; no result written", EXIT_FAILED, quiet)
     if args.output:
-        result.to_file(args.output)
+        result.to_file(args.output, state=args.save_state)
     if args.csv:
         result.to_csv_file(args.csv)
     if not quiet:
@@ -263,7 +275,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("task", help="task file (santos-task/1 JSON)")
     p.add_argument("-o", "--output", help="result file to write (santos-result/1 JSON)")
     p.add_argument("--csv", help="also write the per-sample table as CSV")
-    p.add_argument("--warm-start", help="a previous result file to start from")
+    p.add_argument("--warm-start", help="a previous result file to start from (with its solver_state block, if it "
+                                        "has one, from the solver's multipliers too)")
+    p.add_argument("--save-state", action="store_true", help="write the solver's final state (primal point and "
+                                                             "multipliers) into the result file, for --warm-start")
     p.add_argument("-q", "--quiet", action="store_true", help="no JSON lines on stdout (summary still on stderr)")
     v = sub.add_parser("validate", help="check a task file without solving")
     v.add_argument("task")

@@ -27,13 +27,16 @@ from .model import Model
 from .params import layout
 from .ocp.guess import cold_start, onto_targets, perturbed_starts, warm_start_points
 from .ocp.motion import Evaluation, evaluate
-from .ocp.nlp import NLP, ProblemSpec, nlp_for
+from .ocp.nlp import NLP, nlp_for
+from .ocp.spec import ProblemSpec
+from .ocp.state import PhaseState, SolverState, resampled
 from .result import Result
 from .task import Task
 
 __all__ = ["Predictor", "predict", "PredictionError", "PredictionCancelled", "UnreachableError", "Progress"]
 
 Progress = Callable[[dict], Any]
+Preview = Callable[["Result"], Any]
 
 
 class PredictionError(RuntimeError):
@@ -62,12 +65,15 @@ class Predictor:
         self._cancel.set()
 
     def predict(self, task: Task | BoundTask, progress: Progress | None = None, warm_start: Any = None,
-                assessment: bool = True) -> Result:
+                assessment: bool = True, preview: Preview | None = None) -> Result:
         """Predict the motion of `task` (or of a task already bound to this Predictor's model).
 
         progress: called with a dict per IPOPT iteration ({"event": "iteration", "start", "phase", "iteration",
         "objective", "infeasibility"}); returning False stops the solve (PredictionCancelled). warm_start: a
         previous Result (or control points) to start from. assessment: add the ergonomics block (default).
+        preview: called with the coarse-grid motion (a Result on the output times, solver.preview true, no
+        ergonomics) before the full grid is solved: a cold solve's first phase, or, for a warm start with the
+        previous solve's state, a warm solve on the coarse grid first; returning False stops the solve.
         Raises TaskError (invalid task), UnreachableError; a solve that does not converge returns a Result with
         success False and the violated constraints listed.
         """
@@ -75,13 +81,13 @@ class Predictor:
             raise PredictionError("this Predictor is already solving; use one Predictor per thread")
         try:
             self._cancel.clear()
-            return self._predict(task, progress, warm_start, assessment)
+            return self._predict(task, progress, warm_start, assessment, preview)
         finally:
             self._lock.release()
 
     # -----------------------------------------------------------------------------------------------------
     def _predict(self, task: Task | BoundTask, progress: Progress | None, warm_start: Any,
-                 assessment: bool) -> Result:
+                 assessment: bool, preview: Preview | None = None) -> Result:
         t_start = time.perf_counter()
         bound = task if isinstance(task, BoundTask) else bind(task, self.model)
         if bound.reach is None:
@@ -92,7 +98,7 @@ class Predictor:
 
         t_build = time.perf_counter()
         duals = self._duals(bound, warm_start)
-        problems = self._problems(bound, warm_start is not None, duals is not None)
+        problems = self._problems(bound, warm_start is not None, duals is not None, preview is not None)
         build_s = time.perf_counter() - t_build
         any_nlp = next(p for p in problems.values() if p is not None)
         params = any_nlp.parameters(model, bound.load_parameters, bound.targets.points, bound.targets.tolerances)
@@ -109,7 +115,8 @@ class Predictor:
         best: tuple[tuple[int, float], Evaluation] | None = None
         iterations = 0
         for k, Pk in enumerate(starts):
-            ev, used = self._solve_from(bound, spline, problems, k, Pk, params, progress, duals if k == 0 else None)
+            ev, used = self._solve_from(bound, spline, problems, k, Pk, params, progress, duals if k == 0 else None,
+                                        self._preview_of(bound, spline, guess, preview, t_start) if k == 0 else None)
             iterations += used
             score = (0 if ev.solver["converged"] and not ev.violated else 1, ev.objective_value)
             if best is None or score < best[0]:
@@ -128,7 +135,7 @@ class Predictor:
             initial_guess={"total_J": guess.energy.total_J, "objective_value": guess.objective_value,
                            "feasible": not guess.violated, "violated": guess.violated},
         )
-        result.state = ev.solver.get("state")
+        result.state = ev.solver.pop("state", None)
         if assessment:
             result.data["ergonomics"] = assess(Motion(model, times, result.q, result.tau, bound.loads),
                                                task.assessment)
@@ -139,39 +146,74 @@ class Predictor:
         return ProblemSpec(opts.control_points, task.duration, n_samples, tuple(float(t) for t in bound.targets.times),
                            bound.structure, opts.objective, opts.rest_to_rest, opts.hessian, opts.max_iterations, warm)
 
-    def _duals(self, bound: BoundTask, warm_start: Any) -> tuple[np.ndarray, np.ndarray] | None:
-        """The multipliers of a previous result's full-grid solve, where that solve had the shape of this one
-        (the same grid, target times, loads' structure, options) and of this model's layout."""
+    def _duals(self, bound: BoundTask, warm_start: Any) -> SolverState | None:
+        """A previous result's solver state, where its full-grid solve had the shape of this one (the same grid,
+        target times, loads' structure, options) and this model's layout."""
         state = getattr(warm_start, "state", None)
-        if state is None:
+        if not isinstance(state, SolverState):
             return None
-        spec, layout_key, lam_x, lam_g = state
-        if spec != self._spec(bound, len(bound.task.times)) or layout_key != layout(bound.model).key:
+        if state.full.spec != self._spec(bound, len(bound.task.times)) or state.full.layout != layout(bound.model).key:
             return None
-        return lam_x, lam_g
+        return state
 
-    def _problems(self, bound: BoundTask, warm: bool, duals: bool = False) -> dict[str, NLP | None]:
-        """The NLPs a solve needs: for a warm start the full grid, from the previous solve's duals where they fit
-        (duals) or polishing its control points with a small barrier; the coarse and full grids for a cold start
-        and for every multistart beyond the first."""
+    def _problems(self, bound: BoundTask, warm: bool, duals: bool = False,
+                  preview: bool = False) -> dict[str, NLP | None]:
+        """The NLPs a solve needs: for a warm start the full grid, from the previous solve's state where it fits
+        (duals; with a preview, the coarse grid from that state first) or polishing its control points with a
+        small barrier; the coarse and full grids for a cold start and for every multistart beyond the first."""
         opts, model = bound.task.options, bound.model
         n_samples = len(bound.task.times)
         coarse_n = opts.coarse_samples if 3 <= opts.coarse_samples < n_samples else 0
         cold = not warm or opts.multistart > 1
         return {"warm": nlp_for(model, self._spec(bound, n_samples, "duals" if duals else "polish")) if warm else None,
+                "warm_coarse": nlp_for(model, self._spec(bound, coarse_n, "duals")) if duals and preview and coarse_n
+                else None,
                 "full": nlp_for(model, self._spec(bound, n_samples)) if cold else None,
                 "coarse": nlp_for(model, self._spec(bound, coarse_n)) if coarse_n and cold else None}
 
+    def _preview_of(self, bound: BoundTask, spline: BSpline, guess: Evaluation, preview: Preview | None,
+                    t_start: float) -> Callable[[np.ndarray, dict], bool] | None:
+        """(coarse control points, IPOPT stats) -> False to stop: builds the preview Result and hands it over."""
+        if preview is None:
+            return None
+
+        def hand_over(P: np.ndarray, stats: dict) -> bool:
+            ev = evaluate(bound, spline, P)
+            status = str(stats.get("return_status", "unknown"))
+            converged = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
+            opts = bound.task.options
+            result = Result.build(
+                bound=bound, spline=spline, evaluation=ev,
+                solver={"status": status, "success": converged and not ev.violated, "converged": converged,
+                        "preview": True, "iterations": int(stats.get("iter_count", 0)),
+                        "wall_time_s": time.perf_counter() - t_start, "objective": opts.objective,
+                        "objective_value": ev.objective_value, "hessian": opts.hessian,
+                        "control_points": opts.control_points},
+                initial_guess={"total_J": guess.energy.total_J, "objective_value": guess.objective_value,
+                               "feasible": not guess.violated, "violated": guess.violated})
+            return preview(result) is not False
+        return hand_over
+
     def _solve_from(self, bound: BoundTask, spline: BSpline, problems: dict[str, NLP | None], k: int,
                     P: np.ndarray, params: np.ndarray, progress: Progress | None,
-                    duals: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[Evaluation, int]:
-        """Start k: a warm start polishes on the full grid only; a cold one solves the coarse grid, then the full."""
-        phases = (("full", problems["warm"]),) if k == 0 and problems["warm"] is not None else (
-            ("coarse", problems["coarse"]), ("full", problems["full"]))
+                    warm: SolverState | None = None,
+                    preview: Callable[[np.ndarray, dict], bool] | None = None) -> tuple[Evaluation, int]:
+        """Start k. Cold: the coarse grid, then the full one from its control points. Warm from a previous
+        solve's state: with a preview, the coarse grid from that state first, then the full grid from the
+        previous full state; without a state, a polish on the full grid. The coarse motion goes to `preview`."""
+        n = bound.model.n_dof
+        if k == 0 and problems["warm"] is not None:
+            phases = [("full", problems["warm"], warm.full if warm is not None else None)]
+            if problems["warm_coarse"] is not None and warm is not None:
+                source = warm.coarse if warm.coarse is not None else warm.full
+                phases.insert(0, ("coarse", problems["warm_coarse"], resampled(source, problems["warm_coarse"].N, n)))
+        else:
+            phases = [("coarse", problems["coarse"], None), ("full", problems["full"], None)]
         phase_iterations: dict[str, int] = {}
         stats: dict = {}
-        state = None
-        for phase, nlp in phases:
+        states: dict[str, PhaseState] = {}
+        P_start = P
+        for phase, nlp, state in phases:
             if nlp is None:
                 continue
 
@@ -182,16 +224,19 @@ class Predictor:
                     return False
                 return not self._cancel.is_set()
 
-            P, stats, stopped, end = nlp.solve(bound.model, P, params, bound.load_parameters, bound.q_init, report,
-                                               duals if nlp.spec.warm == "duals" else None)
-            if phase == "full":
-                state = (self._spec(bound, nlp.N), layout(bound.model).key, end[1], end[2])
+            start = P_start if (state is not None and phase == "full") else P
+            P, stats, stopped, end = nlp.solve(bound.model, start, params, bound.load_parameters, bound.q_init,
+                                               report, (state.lam_x, state.lam_g) if state is not None else None)
+            states[phase] = PhaseState(self._spec(bound, nlp.N), layout(bound.model).key, *end)
             phase_iterations[phase] = int(stats.get("iter_count", 0))
             if stopped or self._cancel.is_set():
                 raise PredictionCancelled("the solve was stopped on request")
+            if phase == "coarse" and preview is not None and not preview(P, stats):
+                raise PredictionCancelled("the solve was stopped on request")
         ev = evaluate(bound, spline, P)
         status = str(stats.get("return_status", "unknown"))
-        ev.solver = {"status": status, "start": k, "iterations": phase_iterations, "state": state,
+        ev.solver = {"status": status, "start": k, "iterations": phase_iterations,
+                     "state": SolverState(states["full"], states.get("coarse")) if "full" in states else None,
                      "converged": bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"}
         return ev, sum(phase_iterations.values())
 

@@ -35,8 +35,9 @@ class Result:
     """A predicted motion with its torques, energy, hand path, constraint check and solver report."""
 
     data: dict = field(repr=False)
-    # the solver's final state (ProblemSpec, layout key, lam_x, lam_g), in memory only: a warm start after a small design
-    # change starts from it (solver/predictor.py)
+    # the solver's final state (ocp.state.SolverState: per grid the primal point and the multipliers): a warm start
+    # after a small design change starts from it (solver/predictor.py). Kept in memory; in a file only as the
+    # optional "solver_state" block (to_file(state=True)).
     state: Any = field(default=None, repr=False, compare=False)
 
     # ---- the keys scripts rely on, as arrays ------------------------------------------------------------
@@ -190,12 +191,16 @@ class Result:
         raise ResultError(f"the rig this result was predicted for cannot be found; tried {'; '.join(tried)}")
 
     # ---- files -----------------------------------------------------------------------------------------
-    def to_json(self) -> str:
-        return json.dumps(self.data, indent=1, allow_nan=False)
+    def to_json(self, state: bool = False) -> str:
+        """The result document; state: with the optional "solver_state" block, where the result has a state."""
+        data = self.data
+        if state and self.state is not None:
+            data = {**data, "solver_state": self.state.to_dict()}
+        return json.dumps(data, indent=1, allow_nan=False)
 
-    def to_file(self, path: str | Path) -> None:
-        """Write the result as JSON, atomically."""
-        atomic_write_text(path, self.to_json() + "\n")
+    def to_file(self, path: str | Path, state: bool = False) -> None:
+        """Write the result as JSON, atomically (state: with the solver state block, for --warm-start)."""
+        atomic_write_text(path, self.to_json(state) + "\n")
 
     @classmethod
     def from_file(cls, path: str | Path) -> Result:
@@ -215,7 +220,16 @@ class Result:
         for key in ("times", "joint_names", "q", "qd", "qdd", "tau", "metabolic", "hand", "solver"):
             if key not in d:
                 raise ResultError(f"result: missing key {key!r}")
-        return cls(d)
+        d = dict(d)
+        block = d.pop("solver_state", None)
+        state = None
+        if block is not None:
+            from .ocp.state import SolverState          # numpy only: no CasADi for reading a file
+            try:
+                state = SolverState.from_dict(block, len(d["joint_names"]))
+            except ValueError as e:
+                raise ResultError(str(e)) from None
+        return cls(d, state)
 
     def to_csv(self) -> str:
         """The per-sample table: time, q/qd/qdd/tau per joint, power, heat, basal, rate, hand x/y/z."""

@@ -4,10 +4,13 @@
 Requests, one JSON object per line:
     {"id": 1, "op": "solve", "task": {...}}                   predict a task (santos-task/1 object)
     {"id": 2, "op": "solve", "task": {...}, "warm_start": 1}  re-solve from request 1's result (its multipliers too)
+    {"id": 3, "op": "solve", "task": {...}, "preview": true}  also answer with the coarse-grid motion first
     {"op": "cancel", "id": 2}                                 stop request 2 (running or waiting)
     {"op": "shutdown"}                                        stop the running solve and exit 0
 Answers, one JSON object per line, each with the request's id:
     {"id": 1, "event": "iteration", "start", "phase", "iteration", "objective", "infeasibility"}
+    {"id": 3, "event": "preview", "result": {...}}            the coarse-grid motion (santos-result/1, solver.preview
+                                                              true, no assessment), before the full solve ends
     {"id": 1, "event": "result", "result": {...}}             a santos-result/1 object, with its assessment
     {"id": 1, "event": "error", "exit": 1 | 2, "message": "..."}   1 a failed solve, 2 invalid input
     {"id": 1, "event": "cancelled", "reason": "..."}           cancelled, or superseded by a newer solve
@@ -34,8 +37,8 @@ KEEP_RESULTS = 16          # results kept for warm starts, the newest
 
 
 class _Request:
-    def __init__(self, rid: Any, task: Task, warm_start: Any) -> None:
-        self.id, self.task, self.warm_start = rid, task, warm_start
+    def __init__(self, rid: Any, task: Task, warm_start: Any, preview: bool = False) -> None:
+        self.id, self.task, self.warm_start, self.preview = rid, task, warm_start, preview
         self.cancelled: str | None = None        # why, once cancelled
 
 
@@ -49,15 +52,25 @@ class Server:
         self._pending: _Request | None = None
         self._current: _Request | None = None
         self._stopping = False
+        self._gone = False                  # the output pipe broke: the client has gone
         self._results: OrderedDict[Any, Any] = OrderedDict()
         self._predictor = Predictor()
 
     # ---- output ----------------------------------------------------------------------------------------
     def emit(self, obj: dict) -> None:
+        """One answer line; if the client is gone (a broken pipe), the running solve stops and the server ends
+        at the end of its input, which follows."""
         line = json.dumps(obj, allow_nan=False)
         with self._write_lock:
-            self.out.write(line + "\n")
-            self.out.flush()
+            if self._gone:
+                return
+            try:
+                self.out.write(line + "\n")
+                self.out.flush()
+            except (BrokenPipeError, OSError, ValueError):
+                self._gone = True
+                if self._current is not None and self._current.cancelled is None:
+                    self._current.cancelled = "the client is gone"
 
     def _error(self, rid: Any, code: int, message: str) -> None:
         self.emit({"id": rid, "event": "error", "exit": code, "message": message})
@@ -96,7 +109,11 @@ class Server:
         if warm is not None and warm not in self._results:
             self._error(rid, 2, f"warm_start: no result of request {warm!r} is kept (the last {KEEP_RESULTS} are)")
             return True
-        self._submit(_Request(rid, task, warm))
+        preview = msg.get("preview", False)
+        if not isinstance(preview, bool):
+            self._error(rid, 2, f"preview must be true or false, not {preview!r}")
+            return True
+        self._submit(_Request(rid, task, warm, preview))
         return True
 
     def _submit(self, req: _Request) -> None:
@@ -137,14 +154,21 @@ class Server:
 
     def _solve(self, req: _Request) -> None:
         def progress(event: dict) -> bool:
-            if req.cancelled is not None or self._stopping:
+            if req.cancelled is not None or self._stopping or self._gone:
                 return False
             self.emit({"id": req.id, **event})
             return True
 
+        def preview(result: Any) -> bool:
+            if req.cancelled is not None or self._stopping:
+                return False
+            self.emit({"id": req.id, "event": "preview", "result": result.data})
+            return True
+
         warm = self._results.get(req.warm_start) if req.warm_start is not None else None
         try:
-            result = self._predictor.predict(req.task, progress=progress, warm_start=warm)
+            result = self._predictor.predict(req.task, progress=progress, warm_start=warm,
+                                             preview=preview if req.preview else None)
         except PredictionCancelled:
             self.emit({"id": req.id, "event": "cancelled", "reason": req.cancelled or "the server is stopping"})
             return

@@ -152,3 +152,29 @@ def test_cli_help_lists_the_commands():
     assert r.returncode == 0
     for word in ("predict", "validate", "show", "summary", "dh", "130 / 143"):
         assert word in r.stdout
+
+
+QUICK = {"schema": "santos-task/1", "name": "reach", "duration": 1.0, "time_step": 0.05,
+         "waypoints": [{"time": 0.0, "position": [0.30, 0.0, 0.30]}, {"time": 1.0, "position": [0.35, 0.25, 0.25]}],
+         "loads": [{"link": 21, "point": "grip", "mass": 2.0}], "options": {"control_points": 6}}
+
+
+def test_save_state_then_warm_start_from_the_file(tmp_path):
+    first = tmp_path / "first.json"
+    r = run("predict", str(write(tmp_path, QUICK)), "-o", str(first), "--save-state", "--quiet")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(first.read_text())
+    assert set(doc["solver_state"]) == {"full", "coarse"} and doc["solver_state"]["full"]["spec"]["n_samples"] == 21
+    moved = copy.deepcopy(QUICK)
+    moved["waypoints"][1]["position"][2] += 0.03
+    out = tmp_path / "moved.json"
+    r = run("predict", str(write(tmp_path, moved, "moved_task.json")), "-o", str(out), "--warm-start", str(first),
+            "--quiet")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(out.read_text())
+    assert "solver_state" not in res and max(res["hand"]["error"]) <= 1e-3 + 1e-6
+    doc["solver_state"]["full"]["x"][0] = "NaN"
+    bad = write(tmp_path, json.dumps(doc), "bad.json")
+    r = run("predict", str(write(tmp_path, moved, "moved_task.json")), "-o", str(tmp_path / "never.json"),
+            "--warm-start", str(bad), "--quiet")
+    assert r.returncode == 2 and "solver_state" in r.stderr and not (tmp_path / "never.json").exists()

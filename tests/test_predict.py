@@ -15,8 +15,8 @@ from solver.bspline import BSpline
 from solver.energy import basal_rate, heat_coefficients, trapezoid_weights
 from solver.bind import UnreachableError, bind
 from solver.ocp.nlp import ProblemSpec, nlp_for
-from solver.predictor import PredictionCancelled, predict
-from solver.result import Result
+from solver.predictor import PredictionCancelled, Predictor, predict
+from solver.result import Result, ResultError
 from solver.task import Task
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -297,3 +297,41 @@ def test_holding_posture_holds_light_loads_and_minimises_overload_of_heavy_ones(
             assert overload(q, [load]) < 1e-6
         else:
             assert 0 < overload(q, [load]) < 0.5 * overload(q_ik, [load])
+
+
+def test_the_solver_state_travels_in_the_result_file(model, results, tmp_path):
+    """--save-state: the multipliers written into the result file give a warm start from the file the same
+    iterations as from memory; a malformed block is refused with its name."""
+    task, r = results["biceps_curl_1kg"]
+    r.to_file(tmp_path / "r.json", state=True)
+    back = Result.from_file(tmp_path / "r.json")
+    assert np.array_equal(back.state.full.lam_g, r.state.full.lam_g) and back.state.full.spec == r.state.full.spec
+    assert back.state.coarse is not None and np.array_equal(back.state.coarse.x, r.state.coarse.x)
+    assert "solver_state" not in json.loads(r.to_json())                  # only on request
+    d = task.to_dict()
+    d["waypoints"][-1]["position"][1] += 0.02
+    moved = Task.from_dict(d)
+    from_memory, from_file = predict(moved, model, warm_start=r), predict(moved, model, warm_start=back)
+    assert from_file.success and from_file.solver["iterations"] == from_memory.solver["iterations"]
+    assert from_file.total_J == pytest.approx(from_memory.total_J, rel=1e-12)
+    doc = json.loads((tmp_path / "r.json").read_text())
+    doc["solver_state"]["full"]["lam_g"] = doc["solver_state"]["full"]["lam_g"][:-1]
+    with pytest.raises(ResultError, match="solver_state: .* the problem has"):
+        Result.from_dict(doc)
+
+
+def test_a_preview_comes_first_and_meets_the_targets(model, results):
+    """The coarse-grid motion, on the output times and meeting the hand targets, is handed over before the full
+    solve (cold: its first phase; warm: a warm solve on the coarse grid first); False from it stops the solve."""
+    task, r = results["lever_pull_10N"]
+    d = task.to_dict()
+    d["waypoints"][-1]["position"][1] += 0.02
+    seen: list = []
+    full = Predictor(model).predict(Task.from_dict(d), warm_start=r, preview=seen.append)
+    assert len(seen) == 1 and seen[0].solver["preview"] is True and seen[0].ergonomics is None
+    p = seen[0]
+    assert p.q.shape == full.q.shape and p.solver["wall_time_s"] < full.solver["wall_time_s"]
+    assert np.all(np.asarray(p.hand["error"]) <= np.asarray(p.hand["tolerance"]) + 1e-6)
+    assert full.success and set(full.solver["iterations_best_start"]) == {"coarse", "full"}
+    with pytest.raises(PredictionCancelled):
+        Predictor(model).predict(Task.from_dict(d), warm_start=r, preview=lambda res: False)

@@ -69,6 +69,14 @@ def test_solve_then_warm_resolve_after_moving_the_target(service):
     assert np.all(np.asarray(r["hand"]["error"]) <= np.asarray(r["hand"]["tolerance"]) + 1e-6)
     assert r["hand"]["target"][-1][1] == pytest.approx(0.28)
     assert r["solver"]["iterations"] < first["solver"]["iterations"]
+    moved["waypoints"][1]["position"][2] -= 0.02                 # again, with the coarse preview first
+    service.send({"id": 3, "op": "solve", "task": moved, "warm_start": 2, "preview": True})
+    lines = service.until(final(3))
+    kinds = [m["event"] for m in lines if m.get("id") == 3 and m["event"] != "iteration"]
+    assert kinds == ["preview", "result"], kinds
+    preview = next(m for m in lines if m.get("event") == "preview")["result"]
+    assert preview["solver"]["preview"] is True and "ergonomics" not in preview
+    assert np.all(np.asarray(preview["hand"]["error"]) <= np.asarray(preview["hand"]["tolerance"]) + 1e-6)
 
 
 def test_bad_messages_get_an_error_line_and_the_service_lives_on(service):
@@ -76,6 +84,7 @@ def test_bad_messages_get_an_error_line_and_the_service_lives_on(service):
                        ({"id": 5, "op": "fly"}, "unknown op 'fly'"), ({"op": "solve", "task": TASK}, "needs an 'id'"),
                        ({"id": 6, "op": "solve", "task": {"schema": "santos-task/1"}}, "missing field 'duration'"),
                        ({"id": 7, "op": "solve", "task": TASK, "warm_start": 99}, "no result of request 99"),
+                       ({"id": 9, "op": "solve", "task": TASK, "preview": "yes"}, "preview must be true or false"),
                        ({"op": "cancel", "id": 42}, "no request 42")):
         service.send(bad)
         msg = service.until(lambda m: m["event"] == "error")[-1]
