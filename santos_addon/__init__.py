@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The Blender side of Santos Ergonomics: rig building, task panel, solver subprocess, keyed results.
 
-No solver maths here: the solver runs out of process (job.py) and its result file is keyed onto the armature
-(keying.py). The add-on reads the solver's pure modules (the task schema, rig files, atomic writes: no CasADi).
+No solver maths here: the solver runs out of process, one service process per session (service.py), and its
+results are keyed onto the armature (keying.py); Live mode re-predicts as the task changes (live.py). The add-on reads the solver's pure modules (the task schema, rig files, atomic writes: no CasADi).
 The modules without bpy (rigmap, colormap, job, taskfile) import without Blender; the rest are imported by
 register(), so importing this package does not need bpy either. Where this Blender's Python has no numpy (Debian's
 own Blender), register() registers only a panel that says so and how to install it (missing.py).
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Any
 
-_MODULES = ("props", "ops", "ui", "batch")
+_MODULES = ("props", "ops", "ui", "live", "batch")
 _registered: list[str] = []
 
 

@@ -29,8 +29,10 @@ import numpy as np
 from mathutils import Vector
 
 from ..solver.fileio import atomic_write_text
+from ..solver.result import Result
 from ..solver.task import Task, TaskError
 from . import job as jobs
+from . import service
 from .bodyrig import Body, BodyError, parse_bodies, rig_file_for
 from .build import HEAT_PROP, build_rig, heat_material
 from .colormap import heat_rgb
@@ -372,19 +374,26 @@ def render_outputs(scene: bpy.types.Scene, ob: bpy.types.Object, result: dict, f
 # The batch
 # ---------------------------------------------------------------------------------------------------------
 
-def _solve(task: dict, folder: Path, log) -> dict:
-    """Run the solver on `task` out of process; returns the result dict or raises RuntimeError with its reason."""
-    job = jobs.SolverJob(task, folder / ".job", python_args=tuple(bpy.app.python_args),
-                         result_path=folder / "result.json", csv_path=folder / "result.csv")
+def _solve(svc: service.Service, task: dict, folder: Path, log) -> dict:
+    """Solve `task` in the session's solver process (one for the whole batch, so built problems stay warm);
+    writes FOLDER/result.json and result.csv (atomically, only on success) and returns the result dict, or raises
+    RuntimeError with the solver's reason."""
+    for stale in ("result.json", "result.csv"):
+        (folder / stale).unlink(missing_ok=True)
+    req = svc.solve(task)
     last = 0.0
-    while job.poll() is None:
-        if time.time() - last > 2.0 and job.iteration:
-            log(f"  {job.message}")
+    while req.poll() is None:
+        if time.time() - last > 2.0 and req.iteration:
+            log(f"  {req.message}")
             last = time.time()
-        time.sleep(0.1)
-    if job.proc.returncode != 0:
-        raise RuntimeError(job.failure())
-    return job.result()
+        time.sleep(0.05)
+    if req.poll() != 0:
+        raise RuntimeError(req.failure())
+    result = req.result()
+    doc = Result.from_dict(result)
+    doc.to_csv_file(folder / "result.csv")
+    doc.to_file(folder / "result.json")
+    return result
 
 
 def _read_task(path: Path) -> Task:
@@ -425,6 +434,7 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
     start_file = bpy.data.filepath
     rows = []
     runs = _runs(task_paths, bodies)
+    svc = service.session(python_args=tuple(bpy.app.python_args), log_dir=out / ".solver")
     for i, (path, task, body, reason) in enumerate(runs, 1):
         t0 = time.time()
         row = dict.fromkeys(SUMMARY_FIELDS, "")
@@ -445,7 +455,7 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
             else:
                 bpy.ops.wm.read_homefile(use_empty=True)
             scene = bpy.context.scene
-            result = _solve(doc, folder, log)
+            result = _solve(svc, doc, folder, log)
             rig = rig_file_for(body, folder / ".job") if body is not None else None
             ob = setup_task_scene(task, result, rig)
             apply_result(ob, result, scene)
@@ -478,6 +488,7 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
             log(f"  FAILED: {reason}")
         row["time_s"] = f"{time.time() - t0:.1f}"
         rows.append(row)
+    service.stop_session()
     _write_summary(out / "summary.csv", rows)
     log("")
     log(f"{'task':<24} {'body':<10} {'status':<7} {'energy J':>9} {'peak %':>7} {'capable %':>9} {'RULA':>4} "

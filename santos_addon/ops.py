@@ -14,6 +14,7 @@ from bpy.props import EnumProperty, FloatProperty, StringProperty
 from mathutils import Vector
 
 from . import job as jobs
+from . import service
 from .build import build_rig
 from .keying import ResultMismatch, apply_result, rigmap_of
 from .bodyrig import Body, BodyError, rig_file_for
@@ -126,26 +127,36 @@ def ensure_rig_id(ob: bpy.types.Object) -> str:
     return st.rig_id
 
 
-def start_prediction(context: bpy.types.Context, ob: bpy.types.Object) -> tuple[jobs.SolverJob, str]:
-    """Start the solver on the armature's task in its own process; returns the job and the rig id it runs for.
-    Raises ValueError with the set-up's problems in plain words."""
+def solver_service() -> service.Service:
+    """This Blender session's solver process (santos_addon/service.py), with Blender's Python."""
+    return service.session(python_args=tuple(bpy.app.python_args), log_dir=user_folder("service"))
+
+
+def start_prediction(context: bpy.types.Context, ob: bpy.types.Object, warm_start: service.Request | None = None,
+                     preview: bool = False) -> tuple[service.Request, str]:
+    """Send the armature's task to the session's solver; returns the request and the rig id it runs for.
+    Raises ValueError with the set-up's problems in plain words (service.ServiceError if no solver starts)."""
     found = task_problems(ob, context)
     if found:
         raise ValueError(" ".join(found))
     task = build_task(task_settings(ob, context.evaluated_depsgraph_get()))
     key = ensure_rig_id(ob)
-    job = jobs.SolverJob(task, user_folder(f"jobs/{key}"), python_args=tuple(bpy.app.python_args))
+    if (running := jobs.ACTIVE.pop(key, None)) is not None:
+        running.cancel()
+    job = solver_service().solve(task, warm_start=warm_start, preview=preview)
     jobs.ACTIVE[key] = job
     ob.santos.last_error = ""
     return job, key
 
 
-def finish_prediction(context: bpy.types.Context, job: jobs.SolverJob, key: str) -> tuple[bool, str]:
-    """Key a finished job's result onto its armature (found by rig id, so a rename during the solve is harmless).
-    Returns (success, message); a failed or cancelled job, or a rig deleted meanwhile, changes nothing."""
-    jobs.ACTIVE.pop(key, None)
+def finish_prediction(context: bpy.types.Context, job: service.Request, key: str) -> tuple[bool, str]:
+    """Key a finished request's result onto its armature (found by rig id, so a rename during the solve is
+    harmless). Returns (success, message); a failed or cancelled request, or a rig deleted meanwhile, changes
+    nothing."""
+    if jobs.ACTIVE.get(key) is job:
+        jobs.ACTIVE.pop(key)
     ob = rig_by_id(key)
-    if job.cancelled or job.proc.returncode != 0:
+    if job.cancelled or job.poll() != 0:
         why = job.failure()
         if ob is not None:
             ob.santos.last_error = why
@@ -346,7 +357,7 @@ class SANTOS_OT_predict(bpy.types.Operator):
     bl_label = "Predict Motion"
     bl_options = {'REGISTER', 'UNDO'}
 
-    _job: jobs.SolverJob | None = None
+    _job: service.Request | None = None
     _timer = None
     _key = ""
 
@@ -364,7 +375,7 @@ class SANTOS_OT_predict(bpy.types.Operator):
         ob = santos_armature(context)
         try:
             self._job, self._key = start_prediction(context, ob)
-        except ValueError as e:
+        except (ValueError, service.ServiceError) as e:
             ob.santos.last_error = str(e)
             self.report({'ERROR'}, str(e))
             return False
@@ -494,5 +505,6 @@ def register() -> None:
 
 def unregister() -> None:
     jobs.cancel_all()
+    service.stop_session()
     bpy.types.VIEW3D_MT_add.remove(_add_menu)
     _unregister()

@@ -56,6 +56,20 @@ class SANTOS_PG_capable(bpy.types.PropertyGroup):
     band: StringProperty(name="Band", description="green (>= design limit), yellow (>= upper limit) or red")
 
 
+def _live_toggled(self: "SANTOS_PG_task", context: bpy.types.Context) -> None:
+    from .live import toggled
+    toggled(self.id_data)
+
+
+LIVE_STATES = [
+    ('OFF', "Off", "Live mode is off"),
+    ('UP_TO_DATE', "Up to date", "The keyed motion is the prediction of the current set-up"),
+    ('WAITING', "Waiting", "A change was made; the re-prediction starts when it settles"),
+    ('SOLVING', "Solving", "Re-predicting (a coarse preview is keyed first)"),
+    ('FAILED', "Failed", "The set-up cannot be predicted (see the message); the last good motion stays keyed"),
+]
+
+
 def _heat_source_changed(self: "SANTOS_PG_task", context: bpy.types.Context) -> None:
     from .keying import switch_heat_source
     switch_heat_source(self.id_data)
@@ -132,6 +146,13 @@ class SANTOS_PG_task(bpy.types.PropertyGroup):
     l5s1_peak_N: FloatProperty(name="L5/S1 compression peak", description="Peak L5/S1 compression (N)")
     l5s1_band: StringProperty(name="L5/S1 band")
     last_error: StringProperty(name="Last error")
+    # ---- Live mode (live.py) ----------------------------------------------------------------------------
+    live: BoolProperty(name="Live", default=False, update=_live_toggled,
+                       description="Re-predict automatically after every change to the task (targets, path, "
+                                   "load, timing), warm from the last result: a coarse preview first, then the "
+                                   "full motion")
+    live_state: EnumProperty(name="Live state", items=LIVE_STATES, default='OFF')
+    live_message: StringProperty(name="Live message")
 
 
 _classes = (SANTOS_PG_target, SANTOS_PG_peak, SANTOS_PG_capable, SANTOS_PG_task)

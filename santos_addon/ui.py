@@ -64,6 +64,18 @@ class SANTOS_PT_main(_Panel, bpy.types.Panel):
         row.enabled = not found
         row.scale_y = 1.4
         row.operator("santos.predict", icon='PLAY')
+        row = layout.row(align=True)
+        row.prop(st, "live", toggle=True, icon='REC' if st.live else 'PLAY_SOUND')
+        if st.live:
+            from .live import ensure_timer
+            ensure_timer()
+            state = {'UP_TO_DATE': ('CHECKMARK', "up to date"), 'WAITING': ('TIME', "waiting"),
+                     'SOLVING': ('SORTTIME', "solving"), 'FAILED': ('ERROR', "failed")}.get(st.live_state,
+                                                                                      ('BLANK1', ""))
+            row.label(text=state[1], icon=state[0])
+            if st.live_message:
+                for line in _wrap(st.live_message, 48):
+                    layout.label(text=line)
         if st.last_error:
             box = layout.box()
             box.label(text="Last prediction failed:", icon='CANCEL')

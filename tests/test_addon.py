@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -104,6 +105,8 @@ def test_unregister_leaves_nothing_behind(santos):
             assert not hasattr(bpy.types.WindowManager, name)
         assert not [c for c in dir(bpy.types) if c.startswith("SANTOS_")]
         assert not [f for f in bpy.types.VIEW3D_MT_add._dyn_ui_initialize() if "santos" in repr(f).lower()]
+        assert not bpy.app.timers.is_registered(addon(santos, "live").tick)
+        assert addon(santos, "service")._session is None          # the session's solver process was stopped
     finally:
         assert addon_utils.enable(EXT_MODULE, default_set=True) is not None
     assert hasattr(bpy.types, "SANTOS_OT_predict")
@@ -287,7 +290,7 @@ def test_result_survives_save_and_reload(predicted, tmp_path):
 # Cancel, failures, bad set-ups
 # ---------------------------------------------------------------------------------------------------------
 
-def test_cancel_kills_the_solver_and_leaves_the_rig_unchanged(santos, scene):
+def test_cancel_stops_the_solve_and_leaves_the_rig_unchanged(santos, scene):
     jobs = addon(santos, "job")
     ob = add_santos(santos)
     set_targets(ob, santos, targets=[(0.0, (0.60, 0.10, 0.30)), (2.0, (0.20, 0.10, 0.30))], mass=0.0, name="lever")
@@ -310,8 +313,8 @@ def test_cancel_kills_the_solver_and_leaves_the_rig_unchanged(santos, scene):
     assert bpy.ops.santos.predict() == {'CANCELLED'}
     th.join()
     assert started, "the solver never reported an iteration"
-    assert started[0].proc.returncode in (143, -15)          # stopped by SIGTERM
-    assert not started[0].result_path.exists()
+    assert started[0].wait(timeout=60) == -1                 # the service answered: cancelled
+    assert started[0].service.alive                           # and lives on for the next request
     assert snapshot(ob) == before
     assert ob.santos.last_error == "the prediction was cancelled"
     assert bpy.ops.santos.cancel() == {'CANCELLED'}          # nothing left to cancel
@@ -340,16 +343,107 @@ def test_renaming_the_armature_during_a_solve_keys_the_result_on_it(santos, scen
     assert not ok and "deleted during the prediction" in message
 
 
-def test_cancel_operator_stops_a_running_job(santos, scene, tmp_path):
-    jobs = addon(santos, "job")
+def test_cancel_operator_stops_a_running_request(santos, scene):
+    jobs, ops = addon(santos, "job"), addon(santos, "ops")
     task = json.loads((ROOT / "solver" / "examples" / "lever_pull_500N.json").read_text())
-    job = jobs.SolverJob(task, tmp_path, python_args=tuple(bpy.app.python_args))
-    jobs.ACTIVE["test"] = job
+    req = ops.solver_service().solve(task)
+    jobs.ACTIVE["test"] = req
     deadline = time.time() + 60
-    while job.poll() is None and job.iteration == 0 and time.time() < deadline:
+    while req.poll() is None and req.iteration == 0 and time.time() < deadline:
         time.sleep(0.05)
     assert bpy.ops.santos.cancel() == {'FINISHED'}
-    assert job.proc.returncode in (143, -15) and not job.result_path.exists() and not jobs.ACTIVE
+    assert req.wait(timeout=60) == -1 and not jobs.ACTIVE
+
+
+def test_one_solver_process_per_session_restarted_after_it_dies(santos, scene):
+    """Predictions share the session's solver process; killed, it is reported in plain words and the next
+    prediction starts a new one; unregistering the add-on ends it."""
+    import signal
+    ops = addon(santos, "ops")
+    ob = add_santos(santos)
+    set_targets(ob, santos, targets=[(0.0, (0.30, 0.0, 0.30)), (1.0, (0.35, 0.25, 0.25))], name="reach")
+    ob.santos.duration, ob.santos.time_step, ob.santos.control_points = 1.0, 0.05, 6
+    assert bpy.ops.santos.predict() == {'FINISHED'}
+    svc = ops.solver_service()
+    pid, starts = svc.proc.pid, svc.starts
+    assert bpy.ops.santos.predict() == {'FINISHED'}
+    assert (svc.proc.pid, svc.starts) == (pid, starts)       # the same process answered both
+    job, key = ops.start_prediction(bpy.context, ob)
+    while job.poll() is None and job.iteration == 0:
+        time.sleep(0.02)
+    os.kill(pid, signal.SIGKILL)
+    job.wait(timeout=30)
+    ok, message = ops.finish_prediction(bpy.context, job, key)
+    assert not ok and "solver process ended unexpectedly" in message and ob.santos.last_error == message
+    assert bpy.ops.santos.predict() == {'FINISHED'}          # restarted
+    assert svc.starts == starts + 1 and svc.proc.pid != pid and ob.santos.last_error == ""
+
+
+def _tick_until(santos, ob, done, timeout: float = 300.0, step: float = 0.02) -> None:
+    """Run Live mode's timer (what Blender's event loop does) until done() or the timeout."""
+    live = addon(santos, "live")
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        live.tick()
+        if done():
+            return
+        time.sleep(step)
+    raise AssertionError(f"Live mode stuck in {ob.santos.live_state}: {ob.santos.live_message}")
+
+
+def _keyed_grip_at_end(ob, santos) -> Vector:
+    scene = bpy.context.scene
+    rm = addon(santos, "keying").rigmap_of(ob)
+    _set_frame(scene, float(scene.frame_end))
+    ev = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    return ev.matrix_world @ ev.pose.bones[rm.grip_bone].matrix @ Vector(rm.grip_local)
+
+
+def test_live_mode_repredicts_when_a_target_moves(santos, scene):
+    """Live on: the set-up is predicted; moving the end target re-predicts warm after the pause, a preview
+    keyed first, and the keyed hand reaches the moved empty. A second move during a solve supersedes it."""
+    live = addon(santos, "live")
+    ob = add_santos(santos)
+    empties = set_targets(ob, santos, targets=[(0.0, (0.30, 0.0, 0.30)), (1.0, (0.35, 0.25, 0.25))], name="live")
+    ob.santos.duration, ob.santos.time_step, ob.santos.control_points = 1.0, 0.05, 6
+    ob.santos.live = True
+    assert ob.santos.live_state == 'WAITING' and bpy.app.timers.is_registered(live.tick)
+    _tick_until(santos, ob, lambda: ob.santos.live_state == 'UP_TO_DATE')
+    first = live.LIVE[ob.santos.rig_id].good
+    assert (_keyed_grip_at_end(ob, santos) - empties[1].matrix_world.translation).length < ob.santos.tolerance + 1e-5
+
+    empties[1].location.z += 0.03                              # the designer drags the target
+    bpy.context.view_layer.update()
+    lv = live.LIVE[ob.santos.rig_id]
+    previews = lv.previews
+    _tick_until(santos, ob, lambda: ob.santos.live_state == 'SOLVING')
+    assert lv.request is not None and lv.request is not first
+    _tick_until(santos, ob, lambda: ob.santos.live_state == 'UP_TO_DATE')
+    assert lv.previews == previews + 1                         # the coarse preview was keyed before the motion
+    result = json.loads(ob.santos.result_text.as_string())
+    assert "preview" not in result["solver"] and result["solver"]["iterations_best_start"].keys() == {"coarse", "full"}
+    assert (_keyed_grip_at_end(ob, santos) - empties[1].matrix_world.translation).length < ob.santos.tolerance + 1e-5
+
+    empties[1].location.z += 0.03                              # a move, then another during its solve
+    bpy.context.view_layer.update()
+    _tick_until(santos, ob, lambda: ob.santos.live_state == 'SOLVING')
+    superseded = lv.request
+    empties[1].location.x -= 0.03
+    bpy.context.view_layer.update()
+    _tick_until(santos, ob, lambda: lv.request is not superseded and lv.request is not None)
+    assert superseded.wait(timeout=60) == -1                   # cancelled by the newer request
+    _tick_until(santos, ob, lambda: ob.santos.live_state == 'UP_TO_DATE')
+    assert (_keyed_grip_at_end(ob, santos) - empties[1].matrix_world.translation).length < ob.santos.tolerance + 1e-5
+
+    good = json.loads(ob.santos.result_text.as_string())
+    empties[1].location.z -= 3.0                              # out of reach: failed, the last motion kept
+    bpy.context.view_layer.update()
+    _tick_until(santos, ob, lambda: ob.santos.live_state == 'FAILED')
+    assert "reach" in ob.santos.live_message
+    assert json.loads(ob.santos.result_text.as_string())["q"] == good["q"]
+    ob.santos.live = False
+    assert ob.santos.live_state == 'OFF' and ob.santos.rig_id not in live.LIVE
+    assert live.tick() is None                                 # no rig is live: the timer stops
 
 
 def test_unreachable_target_reports_the_solvers_message_and_changes_nothing(santos, scene):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from santos_ergonomics.santos_addon.colormap import STOPS, heat_rgb, srgb_to_linear
-from santos_ergonomics.santos_addon.job import SolverJob
+from santos_ergonomics.santos_addon.service import Service
 from santos_ergonomics.santos_addon.rigmap import B, RigMapError, from_blender, load_rigmap, to_blender
 from santos_ergonomics.santos_addon.taskfile import Target, TaskSettings, build_task, problems
 
@@ -83,11 +83,15 @@ def test_a_good_task_has_no_problems_and_the_solver_accepts_it(tmp_path):
     assert len(task.loads) == 2 and task.duration == 2.0
 
 
-def test_solver_job_reports_the_solvers_own_error(tmp_path):
+def test_the_service_reports_the_solvers_own_error(tmp_path):
     task = build_task(_settings())
     task["duration"] = -1.0                                      # invalid, caught by the solver
-    job = SolverJob(task, tmp_path, python=sys.executable, python_args=("-I",))
-    assert job.wait() == 2
-    assert "duration" in job.failure()
-    assert not job.result_path.exists()
-    assert json.loads(job.task_path.read_text())["duration"] == -1.0
+    svc = Service(python=sys.executable, python_args=("-I",), log_dir=tmp_path)
+    try:
+        req = svc.solve(task)
+        assert req.wait(timeout=120) == 2
+        assert "duration" in req.failure()
+        assert svc.alive                                         # a bad task does not end the service
+    finally:
+        svc.stop()
+    assert not svc.alive
