@@ -58,6 +58,18 @@ class Predictor:
         self.model = model
         self._cancel = threading.Event()
         self._lock = threading.Lock()
+        self._last_model: Model | None = None       # the model of the last solve (prepare_warm)
+
+    def prepare_warm(self, result: Result) -> None:
+        """Build, ahead of time, the NLPs a warm re-solve from `result` (a result of this Predictor's last solve)
+        needs: the full grid from its state and, for a preview, the coarse grid. For idle time (the solver
+        service after answering), so that the first re-solve after a change starts solving at once."""
+        state, model = getattr(result, "state", None), self._last_model
+        if not isinstance(state, SolverState) or model is None or state.full.layout != layout(model).key:
+            return
+        nlp_for(model, state.full.spec.but(warm="duals"))
+        if state.coarse is not None:
+            nlp_for(model, state.coarse.spec.but(warm="duals"))
 
     def cancel(self) -> None:
         """Stop the running solve at its next IPOPT iteration (callable from any thread); predict() then raises
@@ -93,6 +105,7 @@ class Predictor:
         if bound.reach is None:
             bound = bind(bound.task, bound.model)
         task, model, opts = bound.task, bound.model, bound.task.options
+        self._last_model = model
         spline = BSpline(task.duration, opts.control_points)
         times = task.times
 

@@ -189,6 +189,10 @@ class Server:
             self._error(req.id, 1, f"the solve failed: {detail}")
         else:
             self.emit({"id": req.id, "event": "result", "result": result.data})
+            with self._cv:
+                idle = self._pending is None and not self._stopping
+            if idle:                                   # the next re-solve of this shape starts at once
+                self._predictor.prepare_warm(result)
 
     def serve(self) -> int:
         """Answer requests until shutdown or the end of the input; returns the exit code (0)."""

@@ -335,3 +335,18 @@ def test_a_preview_comes_first_and_meets_the_targets(model, results):
     assert full.success and set(full.solver["iterations_best_start"]) == {"coarse", "full"}
     with pytest.raises(PredictionCancelled):
         Predictor(model).predict(Task.from_dict(d), warm_start=r, preview=lambda res: False)
+
+
+def test_prepare_warm_builds_ahead_what_a_warm_resolve_needs(model):
+    """The solver service calls prepare_warm in idle time: the re-solve after a change then builds nothing."""
+    from solver import cache
+    quick = {"schema": "santos-task/1", "name": "reach", "duration": 1.0, "time_step": 0.05,
+             "waypoints": [{"time": 0.0, "position": [0.30, 0.0, 0.30]}, {"time": 1.0, "position": [0.36, 0.22, 0.25]}],
+             "loads": [{"link": 21, "point": "grip", "mass": 1.5}], "options": {"control_points": 6}}
+    p = Predictor(model)
+    r = p.predict(Task.from_dict(quick), assessment=False)
+    p.prepare_warm(r)
+    quick["waypoints"][1]["position"][2] += 0.02
+    before = cache.stats()["builds"]
+    moved = p.predict(Task.from_dict(quick), warm_start=r, assessment=False, preview=lambda res: None)
+    assert moved.success and cache.stats()["builds"] == before

@@ -114,23 +114,34 @@ class NLP:
     # ---- construction ----------------------------------------------------------------------------------
     def _linear_maps(self) -> None:
         """Constant sparse maps from x: every sample's w (sample_map), q at every sample (q_map), q at the target
-        times (target_q_map), the rest ties (rest_map)."""
+        times (target_q_map), the rest ties (rest_map). Built as coordinate lists (the spline basis has local
+        support; explicit zeros dropped)."""
         n, N, ncp, ny, nx, spec = self.n, self.N, self.ncp, self.ny, self.nx, self.spec
-        B = [self.spline.basis(self.times, k) for k in range(3)]
-        eye = sps.identity(n, format="csr")
-        rows = []
-        for i in range(N):
-            for k in range(3):
-                rows.append(sps.hstack([sps.kron(eye, sps.csr_matrix(B[k][i:i + 1])), sps.csr_matrix((n, ny * N))]))
-            if ny:
-                rows.append(sps.csr_matrix((np.ones(ny), (np.arange(ny), self.nP + i * ny + np.arange(ny))),
-                                           shape=(ny, nx)))
-        self.sample_map = sps.vstack(rows).tocsc()                            # all w stacked: (nw N) x nx
-        self.q_map = sps.vstack(rows[0::(4 if ny else 3)]).tocsc()            # q at every sample: (n N) x nx
-        Bt = self.spline.basis(np.asarray(spec.target_times), 0) if self.nt else np.zeros((0, ncp))
-        self.target_q_map = (sps.vstack([sps.hstack([sps.kron(eye, sps.csr_matrix(Bt[j:j + 1])),
-                                                     sps.csr_matrix((n, ny * N))]) for j in range(self.nt)]).tocsc()
-                             if self.nt else sps.csc_matrix((0, nx)))
+        B = np.stack([self.spline.basis(self.times, k) for k in range(3)])          # (3, N, ncp)
+        nw = 3 * n + ny
+
+        def spline_rows(basis: np.ndarray, row_of: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            """(rows, cols, values) of q_j(sample) = sum_c basis[sample, c] P[c, j]; row_of[sample, j]."""
+            S, J, C = np.meshgrid(np.arange(basis.shape[0]), np.arange(n), np.arange(ncp), indexing="ij")
+            v = basis[S, C]
+            keep = v != 0.0
+            return row_of[S, J][keep], (J * ncp + C)[keep], v[keep]
+
+        parts = [spline_rows(B[k], np.arange(N)[:, None] * nw + k * n + np.arange(n)[None, :]) for k in range(3)]
+        if ny:
+            r = np.arange(N)[:, None] * nw + 3 * n + np.arange(ny)[None, :]
+            c = self.nP + np.arange(N)[:, None] * ny + np.arange(ny)[None, :]
+            parts.append((r.ravel(), c.ravel(), np.ones(N * ny)))
+        rows, cols, vals = (np.concatenate(z) for z in zip(*parts))
+        self.sample_map = sps.csc_matrix((vals, (rows, cols)), shape=(nw * N, nx))   # all w stacked
+        qr, qc, qv = spline_rows(B[0], np.arange(N)[:, None] * n + np.arange(n)[None, :])
+        self.q_map = sps.csc_matrix((qv, (qr, qc)), shape=(n * N, nx))               # q at every sample
+        if self.nt:
+            Bt = self.spline.basis(np.asarray(spec.target_times), 0)
+            tr, tc, tv = spline_rows(Bt, np.arange(self.nt)[:, None] * n + np.arange(n)[None, :])
+            self.target_q_map = sps.csc_matrix((tv, (tr, tc)), shape=(n * self.nt, nx))
+        else:
+            self.target_q_map = sps.csc_matrix((0, nx))
         rest = []
         if spec.rest:
             for j in range(n):
