@@ -217,6 +217,9 @@ class NLP:
                 # MUMPS without its own permutation and scaling: IPOPT's linear algebra per iteration 24-27 ms ->
                 # 15-16 ms on the paper's examples, the same optima (docs/performance.md)
                 "mumps_permuting_scaling": 0, "mumps_scaling": 0,
+                # AMD ordering: the same on the 2 s examples, 157 -> 94 ms per iteration on a 5 s task (126
+                # samples), where MUMPS's automatic choice fills in more (bench/bench_scaling.py)
+                "mumps_pivot_order": 0,
             },
         }
         if spec.warm == "polish":

@@ -1,0 +1,96 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Benchmark: how a prediction's cost grows with the task. The 1 kg curl as a 2 s task (51 samples) and as a 5 s
+task (126 samples, the control points scaled with the duration), and a 3 s reach with waypoints only against the
+same reach following a continuous path (a target at every sample). Each in a fresh process, --repeat times,
+alternating; with --compare TREE the same in another checkout, in turn. Prints wall time, iterations and the
+time per sample and per iteration. The kernels follow SANTOS_KERNELS (solver/ocp/compiled.py).
+
+    python bench/bench_scaling.py [--repeat 2] [--compare TREE]
+Not a test: it prints figures; docs/performance.md records them.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+CHILD = r"""
+import json, os, sys, time
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+sys.path.insert(0, sys.argv[1])
+from solver.predictor import predict
+from solver.task import Task
+task = Task.from_dict(json.loads(sys.argv[2]))
+t = time.perf_counter(); r = predict(task, assessment=False); dt = time.perf_counter() - t
+print(json.dumps({"wall": dt, "iterations": r.solver["iterations"], "samples": len(r.times), "J": r.total_J,
+                  "ok": r.success}))
+"""
+
+
+def tasks() -> dict[str, dict]:
+    curl = json.loads((ROOT / "solver" / "examples" / "biceps_curl_1kg.json").read_text())
+    five = copy.deepcopy(curl)
+    five["duration"] = 5.0
+    five["waypoints"][-1]["time"] = 5.0
+    five["options"]["control_points"] = 20            # the same control points per second as the 2 s task
+    five8 = copy.deepcopy(five)
+    five8["options"]["control_points"] = 8            # the same control points as the 2 s task
+    reach = copy.deepcopy(curl)
+    reach.update(name="reach_3s", duration=3.0)
+    reach["options"]["control_points"] = 12
+    a, b = reach["waypoints"][0]["position"], reach["waypoints"][-1]["position"]
+    reach["waypoints"] = [{"time": 0.0, "position": a}, {"time": 1.5, "position": [(x + y) / 2 + (0.05 if i == 2
+                          else 0.0) for i, (x, y) in enumerate(zip(a, b))]}, {"time": 3.0, "position": b}]
+    path = copy.deepcopy(reach)
+    path["path"] = {"times": [0.0, 1.5, 3.0], "points": [w["position"] for w in reach["waypoints"]],
+                    "tolerance": 0.005}
+    return {"curl 2 s": curl, "curl 5 s": five, "curl 5 s, 8 cps": five8, "reach 3 s, waypoints": reach,
+            "reach 3 s, path": path}
+
+
+def run(tree: Path, task: dict) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, str(tree), json.dumps(task)], capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--compare", type=Path)
+    args = ap.parse_args()
+    trees = [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else [])
+    print(f"{'tree':<6} {'task':<22} {'samples':>7} {'wall s':>7} {'iters':>6} {'ms/sample':>9} {'ms/iter':>8} "
+          f"{'J':>8} ok")
+    medians: dict[tuple[str, str], float] = {}
+    for name, task in tasks().items():
+        runs: dict[str, list[dict]] = {label: [] for label, _ in trees}
+        for _ in range(args.repeat):
+            for label, tree in trees:
+                runs[label].append(run(tree, task))
+        for label, _ in trees:
+            rs = runs[label]
+            wall = statistics.median(r["wall"] for r in rs)
+            it = rs[0]["iterations"]
+            medians[(label, name)] = wall
+            print(f"{label:<6} {name:<22} {rs[0]['samples']:>7} {wall:>7.2f} {it:>6} "
+                  f"{1e3 * wall / rs[0]['samples']:>9.1f} {1e3 * wall / max(it, 1):>8.1f} {rs[0]['J']:>8.2f} "
+                  f"{'yes' if all(r['ok'] for r in rs) else 'NO'}", flush=True)
+    for label, _ in trees:
+        ratio = medians[(label, "curl 5 s")] / medians[(label, "curl 2 s")]
+        ratio8 = medians[(label, "curl 5 s, 8 cps")] / medians[(label, "curl 2 s")]
+        per = (medians[(label, "reach 3 s, path")] / medians[(label, "reach 3 s, waypoints")])
+        print(f"{label}: 5 s task / 2 s task = {ratio:.2f}x (20 control points), {ratio8:.2f}x (8) (target <= "
+              f"2.5x); path / waypoints at the same samples = {per:.2f}x (target <= 1.0x)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
