@@ -105,24 +105,27 @@ def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elasti
 
 
 def holding_posture(model: Model, target: Sequence[float], tolerance: float, structure: tuple[tuple[int, str], ...],
-                    load_params: np.ndarray, start: np.ndarray, q_ref: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, bool, bool]:
+                    load_params: np.ndarray, start: np.ndarray, q_ref: np.ndarray | None = None,
+                    elastic_first: bool = False) -> tuple[np.ndarray, bool, bool]:
     """The posture that holds the loads still with the least static effort sum (tau / tau_max)^2, with the grip
     within `tolerance` of `target` and the torques within their limits. Where the loads are beyond the model's
     static strength, the posture that exceeds the torque limits least (sum of the overloads as fractions of the
     limits) instead. Returns (posture, held, converged): held is False for a least-overload posture, converged
-    False if neither problem converged (the posture is then only IPOPT's last iterate)."""
+    False if neither problem converged (the posture is then only IPOPT's last iterate). elastic_first: skip the
+    hard problem (for a station next to one whose loads could not be held: the hard problem would only spend its
+    iteration limit finding that out again)."""
     n = model.n_dof
     q_ref = model.neutral if q_ref is None else q_ref
     p = np.r_[np.asarray(target, float), 1.0 / tolerance ** 2, np.asarray(load_params).T.ravel(), q_ref, values(model)]
     bounds = {"lbx": model.lower, "ubx": model.upper, "lbg": np.r_[-np.inf, -model.torque_neg],
               "ubg": np.r_[1.0, model.torque_pos]}
     q0 = np.clip(start, model.lower, model.upper)
-    with _holding_solver(model, structure, False).checkout() as hard:
-        sol = hard(x0=q0, p=p, **bounds)
-        held = bool(hard.stats()["success"])
-    if held:
-        return np.array(sol["x"]).ravel(), True, True
+    if not elastic_first:
+        with _holding_solver(model, structure, False).checkout() as hard:
+            sol = hard(x0=q0, p=p, **bounds)
+            held = bool(hard.stats()["success"])
+        if held:
+            return np.array(sol["x"]).ravel(), True, True
     # infeasible, slow or stuck: the elastic problem tells whether the loads can be held at all
     with _holding_solver(model, structure, True).checkout() as elastic:
         sol = elastic(x0=np.r_[q0, np.zeros(n)], p=p, lbx=np.r_[model.lower, np.zeros(n)],
