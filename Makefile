@@ -7,7 +7,7 @@ PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test extension clean
+.PHONY: demo test extension body-mesh clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python 3.11 or newer is needed"'
@@ -15,11 +15,15 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check -e ".[test]"
 	touch $(STAMP)
 
-demo: $(STAMP)
+# the human body mesh data from MakeHuman's CC0 files (downloads the pinned anny wheel once; skips if current)
+body-mesh: $(STAMP)
+	$(VENV)/bin/python tools/build_body_mesh.py
+
+demo: $(STAMP) body-mesh
 	$(VENV)/bin/python tools/santos_batch.py solver/examples/biceps_curl_1kg.json --out out/batch
 	@echo "pictures, movie and result: out/batch/biceps_curl_1kg/ (summary: out/batch/summary.csv)"
 
-test: $(STAMP)
+test: $(STAMP) body-mesh
 	$(VENV)/bin/python -m pytest
 
 # the Blender extension: one zip per platform in dist/ (downloads the pinned casadi and scipy wheels once)

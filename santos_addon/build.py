@@ -2,8 +2,14 @@
 """Builds the Santos armature and its body from the rig file (through rigmap.py), at the 3D cursor.
 
 One bone per joint group (rigmap), Euler rotation mode per bone so that each channel is one DOF, unused channels
-locked. One capsule mesh per body segment, parented to its bone, sized from the segment's mass (a cylinder of
-density 1000 kg/m^3), with the heat-map material (keying.py colours it).
+locked, and a bone that never moves (STATIC_BONE) for the pelvis and legs. The body, either:
+- 'HUMAN' (default): MakeHuman's CC0 body shaped and fitted to the rig (bodymesh.py), skinned to the bones with
+  an Armature modifier (preserve volume) and one subdivision level. It is one mesh cut into pieces by each
+  vertex's main bone, the pieces sharing their border vertices and weights, so they deform alike and show no
+  cracks, and each piece takes its bone's heat colour (keying.py). The static piece is plain skin.
+- 'SIMPLE': one capsule per body segment, parented to its bone, sized from the segment's mass (a cylinder of
+  density 1000 kg/m^3): fast, for old machines.
+Both use the heat-map material; keying.py colours each body object by its bone.
 """
 from __future__ import annotations
 
@@ -18,13 +24,18 @@ from mathutils import Matrix, Vector
 from .colormap import STOPS, srgb_to_linear
 from .rigmap import RigMap, load_rigmap, to_blender
 
-__all__ = ["build_rig", "heat_material", "capsule", "MATERIAL", "RATIO_PROP", "HEAT_PROP", "HEAT_SWITCH"]
+__all__ = ["build_rig", "build_body", "heat_material", "capsule", "MATERIAL", "RATIO_PROP", "HEAT_PROP",
+           "HEAT_SWITCH", "STATIC_BONE", "BODY_PROP", "DISPLAYS"]
 
 MATERIAL = "Santos heat map"
 RATIO_PROP = "santos_torque_ratio"     # per pose bone: worst |tau| / tau_max over its DOFs, keyed per frame
 HEAT_PROP = "santos_heat"              # per body mesh: the heat map's value in [0, 1] (keying.py), read by the material
 HEAT_SWITCH = "Heat map on"            # the material's value node: 1 heat colours, 0 plain
 SKIN = (0.80, 0.62, 0.50, 1.0)
+SKIN_MATERIAL = "Santos skin"          # plain skin: the body's static piece
+STATIC_BONE = "santos_static"          # a bone that never moves: the pelvis and legs deform with it
+BODY_PROP = "santos_bone"              # per body object: the bone whose heat colours it ("" for none)
+DISPLAYS = ('HUMAN', 'SIMPLE')
 
 
 def capsule(p0: np.ndarray, p1: np.ndarray, radius: float, sides: int = 16, rings: int = 4
@@ -101,9 +112,21 @@ def _segment_radius(mass: float, length: float) -> float:
     return float(np.clip(math.sqrt(mass / (1000.0 * math.pi * max(length, 0.05))), 0.02, 0.15))
 
 
-def build_rig(context: bpy.types.Context, rig_path: str | Path | None = None, name: str = "Santos"
-              ) -> bpy.types.Object:
-    """A new Santos armature with its body at the 3D cursor; it becomes the active object (in Object mode)."""
+def skin_material() -> bpy.types.Material:
+    mat = bpy.data.materials.get(SKIN_MATERIAL)
+    if mat is None:
+        mat = bpy.data.materials.new(SKIN_MATERIAL)
+        mat.diffuse_color = SKIN
+        mat.use_nodes = True
+        bsdf = next(n for n in mat.node_tree.nodes if n.type == 'BSDF_PRINCIPLED')
+        bsdf.inputs["Base Color"].default_value = SKIN
+    return mat
+
+
+def build_rig(context: bpy.types.Context, rig_path: str | Path | None = None, name: str = "Santos",
+              display: str = 'HUMAN') -> bpy.types.Object:
+    """A new Santos armature with its body (display 'HUMAN' or 'SIMPLE') at the 3D cursor; it becomes the active
+    object (in Object mode)."""
     rm: RigMap = load_rigmap(rig_path)
     arm = bpy.data.armatures.new(name)
     arm.display_type = 'OCTAHEDRAL'
@@ -126,13 +149,21 @@ def build_rig(context: bpy.types.Context, rig_path: str | Path | None = None, na
             eb.head = Vector(to_blender(b.head))
             eb.tail = Vector(to_blender(b.tail))
             eb.align_roll(Vector(to_blender(b.rest[:, 2])))
-            eb.use_deform = False
+            eb.use_deform = True
             if b.parent is not None:
                 eb.parent = arm.edit_bones[b.parent]
                 eb.use_connect = False
+        eb = arm.edit_bones.new(STATIC_BONE)         # no parent, no channels: the pelvis and legs
+        root = rm.bones[0].head
+        eb.head, eb.tail = Vector(to_blender(root)), Vector(to_blender(root - np.array([0.0, 0.1, 0.0])))
+        eb.use_deform = True
     finally:
         bpy.ops.object.mode_set(mode='OBJECT')
 
+    pb = ob.pose.bones[STATIC_BONE]
+    pb.lock_rotation, pb.lock_location, pb.lock_scale = (True,) * 3, (True,) * 3, (True,) * 3
+    pb.lock_rotation_w = True
+    ob.data.bones[STATIC_BONE].hide = True
     for b in rm.bones:
         pb = ob.pose.bones[b.name]
         pb.rotation_mode = b.rotation_mode
@@ -141,6 +172,49 @@ def build_rig(context: bpy.types.Context, rig_path: str | Path | None = None, na
         pb.lock_location = (True, True, True)
         pb.lock_scale = (True, True, True)
 
+    st = ob.santos
+    st.is_rig = True
+    st.rig_id = uuid.uuid4().hex
+    st.rig_file = str(rm.path)
+    build_body(context, ob, rm, display)
+    return ob
+
+
+def body_objects(ob: bpy.types.Object) -> list[bpy.types.Object]:
+    """The body objects (capsules or human pieces) of a Santos armature."""
+    return [c for c in ob.children if "santos_segment" in c]
+
+
+def build_body(context: bpy.types.Context, ob: bpy.types.Object, rm: RigMap | None = None,
+               display: str = 'HUMAN') -> str:
+    """(Re)build the armature's body as `display`; returns the display built ('SIMPLE' where the human mesh data
+    is missing: bodymesh.BodyMeshError's message goes to the console)."""
+    rm = rm or load_rigmap(ob.santos.rig_file or None)
+    collections = [c.users_collection for c in body_objects(ob)]
+    for child in body_objects(ob):
+        me = child.data
+        bpy.data.objects.remove(child)
+        if me is not None and me.users == 0:
+            bpy.data.meshes.remove(me)
+    where = collections[0][0] if collections and collections[0] else (ob.users_collection[0] if ob.users_collection
+                                                                      else context.collection)
+    if display == 'HUMAN':
+        from .bodymesh import BodyMeshError, body_mesh
+        try:
+            bm = body_mesh(rm, rm.sex, rm.stature, rm.mass)
+        except BodyMeshError as e:
+            print(f"Santos: {e}; showing the simple body")
+            display = 'SIMPLE'
+        else:
+            _human(ob, bm, where)
+    if display == 'SIMPLE':
+        _capsules(ob, rm, where)
+    ob.santos["body_display_built"] = display
+    return display
+
+
+def _capsules(ob: bpy.types.Object, rm: RigMap, where: bpy.types.Collection) -> None:
+    name = ob.name
     mat = heat_material()
     for s in rm.segments:
         bone = rm.bone(s.bone)
@@ -154,7 +228,7 @@ def build_rig(context: bpy.types.Context, rig_path: str | Path | None = None, na
         for poly in me.polygons:
             poly.use_smooth = True
         seg = bpy.data.objects.new(f"{name} {s.name}", me)
-        context.collection.objects.link(seg)
+        where.objects.link(seg)
         seg.parent = ob
         seg.parent_type = 'BONE'
         seg.parent_bone = s.bone
@@ -162,10 +236,50 @@ def build_rig(context: bpy.types.Context, rig_path: str | Path | None = None, na
         seg.matrix_basis = Matrix.Translation((0.0, -bone.length, 0.0))   # bone parents sit at the tail
         seg.hide_select = True
         seg["santos_segment"] = s.name
+        seg[BODY_PROP] = s.bone
         seg[HEAT_PROP] = 0.0
 
-    st = ob.santos
-    st.is_rig = True
-    st.rig_id = uuid.uuid4().hex
-    st.rig_file = str(rm.path)
-    return ob
+
+def _human(ob: bpy.types.Object, bm, where: bpy.types.Collection) -> None:
+    """The skinned human body (a bodymesh.BodyMesh), one object per main bone, parented to the armature."""
+    from .bodymesh import STATIC
+    V = to_blender(bm.vertices)
+    main = bm.dominant()
+    sizes, flat = bm.face_sizes, bm.face_vertices
+    starts = np.r_[0, np.cumsum(sizes)[:-1]]
+    face_main = np.array([np.bincount(main[flat[a:a + k]], minlength=len(bm.bones)).argmax()
+                          for a, k in zip(starts, sizes)])
+    heat, skin = heat_material(), skin_material()
+    for col, bone in enumerate(bm.bones):
+        picked = np.flatnonzero(face_main == col)
+        if not len(picked):
+            continue
+        faces = [flat[starts[f]:starts[f] + sizes[f]] for f in picked]
+        used = np.unique(np.concatenate(faces))
+        local = np.full(len(V), -1)
+        local[used] = np.arange(len(used))
+        label = "body" if bone == STATIC else bone
+        me = bpy.data.meshes.new(f"{ob.name} {label}")
+        me.from_pydata(V[used].tolist(), [], [local[f].tolist() for f in faces])
+        me.materials.append(skin if bone == STATIC else heat)
+        me.polygons.foreach_set("use_smooth", [True] * len(me.polygons))
+        piece = bpy.data.objects.new(f"{ob.name} {label}", me)
+        where.objects.link(piece)
+        piece.parent = ob
+        piece.matrix_parent_inverse = Matrix.Identity(4)
+        W = bm.weights[used]
+        for k, b in enumerate(bm.bones):
+            nz = np.flatnonzero(W[:, k] > 1e-6)
+            if not len(nz):
+                continue
+            vg = piece.vertex_groups.new(name=STATIC_BONE if b == STATIC else b)
+            for i in nz:
+                vg.add([int(i)], float(W[i, k]), 'REPLACE')
+        mod = piece.modifiers.new("Armature", 'ARMATURE')
+        mod.object, mod.use_deform_preserve_volume = ob, True
+        sub = piece.modifiers.new("Subdivision", 'SUBSURF')
+        sub.levels = sub.render_levels = 1
+        piece.hide_select = True
+        piece["santos_segment"] = label
+        piece[BODY_PROP] = "" if bone == STATIC else bone
+        piece[HEAT_PROP] = 0.0

@@ -19,7 +19,7 @@ from typing import Any
 import bpy
 import numpy as np
 
-from .build import HEAT_PROP, HEAT_SWITCH, MATERIAL, RATIO_PROP
+from .build import BODY_PROP, HEAT_PROP, HEAT_SWITCH, MATERIAL, RATIO_PROP
 from .colormap import heat_rgb
 from .rigmap import RigMap, load_rigmap
 
@@ -254,7 +254,7 @@ def key_heat(ob: bpy.types.Object, d: dict, rm: RigMap, frames: np.ndarray, name
                 shade = rgb[:, k] if which == "normal" else np.minimum(1.0, rgb[:, k] * 0.6 + 0.4)
                 keyer.key(f'pose.bones["{b.name}"].color.custom.{which}', k, frames, shade, group=b.name)
     for seg in (c for c in ob.children if "santos_segment" in c):
-        v = values.get(seg.parent_bone)
+        v = values.get(seg.get(BODY_PROP, seg.parent_bone))
         if v is None:
             continue
         seg_keys = _Keyer(seg, f"{name} {seg['santos_segment']}")

@@ -18,7 +18,7 @@ from . import service
 from .build import build_rig
 from .keying import ResultMismatch, apply_result, rigmap_of
 from .bodyrig import Body, BodyError, rig_file_for
-from .props import BODY_KINDS
+from .props import BODY_DISPLAYS, BODY_KINDS
 from .rigmap import RigMapError, from_blender
 from .taskfile import Target, TaskSettings, build_task, problems
 
@@ -192,12 +192,13 @@ def body_of(kind: str, sex: str, percentile: float, stature: float, mass: float)
 
 
 def build_body_rig(context: bpy.types.Context, body: Body | None, rig_file: str | None = None,
-                   name: str = "Santos") -> bpy.types.Object:
+                   name: str = "Santos", display: str = 'HUMAN') -> bpy.types.Object:
     """A new Santos armature for `body` (its rig file written into the add-on's user folder), or from `rig_file`
     (default: the bundled rig) when body is None; its body settings filled in."""
     path = rig_file_for(body, user_folder("bodies")) if body is not None else rig_file
-    ob = build_rig(context, path, name=name)
+    ob = build_rig(context, path, name=name, display=display)
     st = ob.santos
+    st.body_display = ob.santos.get("body_display_built", display)
     st.body_name = body.name if body is not None else ""
     st.body_spec = json.dumps(body.spec()) if body is not None else ""
     if body is not None:
@@ -233,8 +234,9 @@ def rebuild_for_body(context: bpy.types.Context, ob: bpy.types.Object, body: Bod
     transform and rig id, its targets, path, loads and settings kept; its result, which was another body's, not."""
     name, matrix = ob.name, ob.matrix_world.copy()
     context.scene.cursor.location = matrix.translation
-    new = build_body_rig(context, body, name=name + " (rebuilt)")
+    new = build_body_rig(context, body, name=name + " (rebuilt)", display=ob.santos.body_display)
     _copy_settings(ob.santos, new.santos, RESULT_FIELDS | {"is_rig", "rig_file", "body_name", "body_spec", "body_kind",
+                                                           "body_display",
                                                            "body_sex", "body_percentile", "body_stature", "body_mass"})
     new.matrix_world = matrix
     for child in [c for c in bpy.data.objects if c.parent == ob]:
@@ -261,11 +263,12 @@ class SANTOS_OT_add_rig(bpy.types.Operator):
     percentile: FloatProperty(name="Percentile", min=1.0, max=99.0, default=50.0, precision=0)
     stature: FloatProperty(name="Stature", unit='LENGTH', min=1.2, max=2.2, default=1.75, precision=3)
     mass: FloatProperty(name="Mass", unit='MASS', min=30.0, max=200.0, default=75.0, precision=1)
+    display: EnumProperty(name="Display", default='HUMAN', items=BODY_DISPLAYS)
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         try:
             body = body_of(self.body, self.sex, self.percentile, self.stature, self.mass)
-            build_body_rig(context, body, self.rig_file or None)
+            build_body_rig(context, body, self.rig_file or None, display=self.display)
         except (RigMapError, BodyError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}

@@ -18,6 +18,20 @@ BODY_KINDS = [
 ]
 
 
+BODY_DISPLAYS = [
+    ('HUMAN', "Human", "MakeHuman's CC0 body, shaped to the body and skinned to the bones"),
+    ('SIMPLE', "Simple", "One capsule per segment: fast, for old machines"),
+]
+
+
+def _display_changed(self: "SANTOS_PG_task", context: bpy.types.Context) -> None:
+    ob = self.id_data
+    if ob is None or not self.is_rig or ob.santos.get("body_display_built") == self.body_display:
+        return
+    from .build import build_body
+    build_body(context, ob, display=self.body_display)
+
+
 def _is_empty(_self: bpy.types.PropertyGroup, ob: bpy.types.Object) -> bool:
     return ob.type == 'EMPTY'
 
@@ -90,6 +104,8 @@ class SANTOS_PG_task(bpy.types.PropertyGroup):
                                    description="Stature and mass percentile of the sex (5, 50, 95: NHANES presets)")
     body_stature: FloatProperty(name="Stature", unit='LENGTH', min=1.2, max=2.2, default=1.75, precision=3)
     body_mass: FloatProperty(name="Mass", unit='MASS', min=30.0, max=200.0, default=75.0, precision=1)
+    body_display: EnumProperty(name="Display", default='HUMAN', items=BODY_DISPLAYS, update=_display_changed,
+                               description="How the body is drawn")
     body_name: StringProperty(name="Built body", description="The body the armature was built for")
     body_spec: StringProperty(options={'HIDDEN'}, description="The built body as the task file gives it (JSON)")
     task_name: StringProperty(name="Task", default="task", description="Name of the task and its action")

@@ -97,6 +97,9 @@ class RigMap:
     grip_bone: str
     grip_local: np.ndarray                # (3,) the grip point in the grip bone's local frame, m
     grip_rest: np.ndarray                 # (3,) root frame at q = 0, m
+    sex: str = "male"                     # the body the rig was made for ([model] body; santos21: a male stand-in)
+    stature: float = 1.75                 # m
+    mass: float = 75.0                    # kg
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -222,6 +225,9 @@ def load_rigmap(path: str | Path | None = None) -> RigMap:
                                 np.asarray(s.distal), s.mass) for s in model.segments)
     grip = np.asarray(model.grip_rest)
     last = bones[-1]
+    body = doc.get("model", {}).get("body")
+    sex = body.get("sex") if isinstance(body, dict) and body.get("sex") in ("female", "male") else "male"
     return RigMap(name=model.name, path=path, bones=tuple(bones),
                   channels=tuple(channels[i] for i in range(model.n_dof)), segments=segments,
-                  grip_bone=last.name, grip_local=last.rest.T @ (grip - last.head), grip_rest=grip)
+                  grip_bone=last.name, grip_local=last.rest.T @ (grip - last.head), grip_rest=grip,
+                  sex=sex, stature=float(model.stature), mass=float(model.body_mass))

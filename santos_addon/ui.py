@@ -90,6 +90,7 @@ class SANTOS_PT_body(_RigPanel, bpy.types.Panel):
         layout = self.layout
         st = santos_armature(context).santos
         layout.label(text=f"Built for: {st.body_name or 'the Santos rig (man, 1.75 m, 75 kg)'}", icon='ARMATURE_DATA')
+        layout.prop(st, "body_display", expand=True)
         layout.prop(st, "body_kind", text="")
         if st.body_kind != 'RIG':
             row = layout.row()

@@ -31,10 +31,10 @@ def addon(santos, name: str):
     return sys.modules[f"{EXT_MODULE}.santos_addon.{name}"] if name else sys.modules[f"{EXT_MODULE}.santos_addon"]
 
 
-def add_santos(santos, location=(0.3, -0.2, 0.1), yaw_deg: float = 30.0) -> bpy.types.Object:
+def add_santos(santos, location=(0.3, -0.2, 0.1), yaw_deg: float = 30.0, display: str = 'HUMAN') -> bpy.types.Object:
     """A Santos rig at the cursor, turned about Z so the object transform matters."""
     bpy.context.scene.cursor.location = location
-    assert bpy.ops.santos.add_rig() == {'FINISHED'}
+    assert bpy.ops.santos.add_rig(display=display) == {'FINISHED'}
     ob = bpy.context.active_object
     ob.rotation_euler = (0.0, 0.0, math.radians(yaw_deg))
     bpy.context.view_layer.update()
@@ -125,8 +125,14 @@ def test_rig_maps_every_dof_to_one_channel_and_matches_solver_fk_at_rest(santos,
         pb = ob.pose.bones[b.name]
         assert pb.rotation_mode == b.rotation_mode
         assert [not pb.lock_rotation[a] for a in range(3)] == [a in {c.axis for c in b.channels} for a in range(3)]
+    pieces = [c for c in ob.children if "santos_segment" in c]        # the human body: a piece per bone, and the static one
+    assert sorted(c["santos_bone"] for c in pieces) == sorted([b.name for b in rm.bones] + [""])
+    assert all(c.type == 'MESH' and c.parent_type == 'OBJECT' and c.modifiers[0].object == ob for c in pieces)
+    ob.santos.body_display = 'SIMPLE'                                   # the capsules instead
     segs = [c for c in ob.children if "santos_segment" in c]
     assert len(segs) == len(rm.segments) and all(c.parent_type == 'BONE' and c.type == 'MESH' for c in segs)
+    ob.santos.body_display = 'HUMAN'
+    assert len([c for c in ob.children if "santos_segment" in c]) == len(pieces)
     # a random posture set through the channels: bone heads and the grip equal the solver's FK
     assert _pose_matches_fk(ob, santos, model, rng_seed=3) < 1e-6
 
@@ -218,7 +224,7 @@ def test_heat_map_colours_follow_the_torques(predicted, santos):
     lo, hi = int(np.argmin(ratio)), int(np.argmax(ratio))
     assert ratio[hi] > ratio[lo] + 0.05
     seen = {}
-    forearm_mesh = next(c for c in ob.children if c.get("santos_segment") == "right_forearm")
+    forearm_mesh = next(c for c in ob.children if c.get("santos_bone") == "forearm")
     for k in (lo, hi):
         _set_frame(scene, float(frames[k]))
         dg = bpy.context.evaluated_depsgraph_get()
@@ -616,7 +622,7 @@ def _pose_matches_fk(ob, santos, body_model, rng_seed: int = 4) -> float:
 def test_a_5th_percentile_woman_rig_matches_the_solvers_body(santos, scene):
     from solver.bodies import body_model
     bpy.context.scene.cursor.location = (0.2, 0.1, 0.0)
-    assert bpy.ops.santos.add_rig(body='PERCENTILE', sex='female', percentile=5.0) == {'FINISHED'}
+    assert bpy.ops.santos.add_rig(body='PERCENTILE', sex='female', percentile=5.0, display='SIMPLE') == {'FINISHED'}
     ob = bpy.context.active_object
     st = ob.santos
     assert st.body_name == "female-5" and json.loads(st.body_spec) == {"sex": "female", "percentile": 5.0}

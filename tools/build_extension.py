@@ -3,6 +3,7 @@
 
     python tools/build_extension.py [--platform linux-x64 ...] [--output-dir dist]
 
+0. Builds the human body mesh data (tools/build_body_mesh.py) unless it is current.
 1. Downloads the casadi and scipy wheels pinned in pyproject.toml for each platform and for CPython 3.11 and 3.13
    (Blender 4.2 to 5.0 bundle 3.11; 5.1 and Debian's Blender packages use 3.13) into wheels/ (a cache, never
    committed). casadi's wheel is stable-ABI, one per platform; scipy has one per Python. numpy is not bundled:
@@ -124,6 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--blender", help="a Blender binary to build with instead of the bpy module's tool")
     args = ap.parse_args(argv)
     platforms = args.platform or list(PLATFORMS)
+    # the human body mesh data (santos_addon/data/body_mesh.npz), built from MakeHuman's CC0 files unless current
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "build_body_mesh.py")], capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.stderr.write(r.stdout + r.stderr)
+        return r.returncode
     wheels: list[Path] = []
     for p in platforms:
         wheels += download(p, ROOT / "wheels")

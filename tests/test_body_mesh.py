@@ -1,0 +1,71 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The human body mesh: its data built reproducibly from MakeHuman's CC0 files (tools/build_body_mesh.py), and
+its fit to the bodies of the family (santos_addon/bodymesh.py, no bpy)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from santos_ergonomics.santos_addon.bodymesh import STATIC, BodyMeshError, body_mesh, mesh_data, weight_level
+from santos_ergonomics.santos_addon.rigmap import load_rigmap
+from santos_ergonomics.santos_addon.bodyrig import rig_file_for
+from santos_ergonomics.solver.bodies import Body
+
+ROOT = Path(__file__).resolve().parent.parent
+TOOL = ROOT / "tools" / "build_body_mesh.py"
+
+
+@pytest.fixture(scope="module")
+def data() -> dict:
+    r = subprocess.run([sys.executable, str(TOOL)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return mesh_data(str(ROOT / "santos_addon" / "data" / "body_mesh.npz"))
+
+
+def test_the_data_is_reproducible_and_states_its_cc0_origin(data):
+    sys.path.insert(0, str(TOOL.parent))
+    import build_body_mesh as tool
+    assert str(data["checksum"]) == tool.checksum(data)                           # arrays as written
+    assert str(data["checksum"]) == (ROOT / "tools" / "body_mesh.sha256").read_text().strip()   # as built before
+    assert "CC0" in str(data["license"]) and "MakeHuman" in str(data["license"])
+    n = data["templates"].shape[2]
+    assert 2000 < n < 6000 and data["face_vertices"].max() < n                    # a few thousand vertices
+    assert np.allclose(data["regions"].sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_a_broken_data_file_is_named(tmp_path):
+    bad = tmp_path / "body_mesh.npz"
+    with pytest.raises(BodyMeshError, match="missing"):
+        mesh_data(str(bad))
+
+
+@pytest.mark.parametrize("spec", ["female-5", "male-50", "male-95"])
+def test_each_body_stands_on_its_floor_at_its_stature_with_its_joints_inside(data, tmp_path, spec):
+    body = Body.from_spec(spec)
+    rm = load_rigmap(rig_file_for(body, tmp_path))
+    assert (rm.sex, rm.stature, rm.mass) == (body.sex, body.stature, body.mass)
+    m = body_mesh(rm, rm.sex, rm.stature, rm.mass, data)
+    seg = {s.name: s for s in rm.segments}
+    head_top = seg["head_neck"].distal
+    floor = head_top[1] - body.stature
+    assert m.vertices[:, 1].min() == pytest.approx(floor, abs=0.01)            # the feet on the floor
+    assert m.vertices[:, 1].max() == pytest.approx(head_top[1], abs=0.03)      # the head at its height
+    assert np.allclose(m.weights.sum(axis=1), 1.0)
+    static = m.weights[:, m.bones.index(STATIC)]
+    assert (static[m.vertices[:, 1] < -0.4] > 0.999).all()                     # the legs (below the fingertips) never move
+    # the elbow and wrist centres lie inside the arm: the mesh's vertices around each surround it
+    for s in ("right_forearm", "right_hand"):
+        c = seg[s].proximal
+        near = m.vertices[np.linalg.norm(m.vertices - c, axis=1) < 0.06]
+        assert len(near) >= 10 and np.linalg.norm(near.mean(axis=0) - c) < 0.02
+    # the grip lies within the hand
+    assert np.linalg.norm(m.vertices - rm.grip_rest, axis=1).min() < 0.03
+
+
+def test_heavier_bodies_get_the_heavier_shape():
+    assert weight_level(1.75, 55.0) < weight_level(1.75, 75.0) < weight_level(1.75, 100.0)
+    assert weight_level(1.75, 1.75 ** 2 * 22.5) == pytest.approx(0.5)
