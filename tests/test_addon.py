@@ -649,7 +649,8 @@ def test_changing_the_body_rebuilds_the_rig_and_keeps_the_task(santos, scene):
     assert st.body_name == "male-95" and [t.object for t in st.targets] == empties
     assert (st.mass, st.objective, st.control_points, st.task_name) == (2.0, 'effort', 7, "reach for all")
     assert tuple(st.force) == pytest.approx((0.0, 5.0, 0.0))
-    assert len([c for c in bpy.data.objects if c.parent == new]) == len(addon(santos, "keying").rigmap_of(new).segments)
+    pieces = [c for c in bpy.data.objects if c.parent == new]        # the human body: a piece per bone and the static one
+    assert sorted(c["santos_bone"] for c in pieces) == sorted([b.name for b in addon(santos, "keying").rigmap_of(new).bones] + [""])
     assert _pose_matches_fk(new, santos, body_model("male", percentile=95)) < 1e-3
     task = addon(santos, "taskfile").build_task(addon(santos, "ops").task_settings(new))
     assert task["body"] == {"sex": "male", "percentile": 95.0} and task["model"] is None

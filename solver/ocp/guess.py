@@ -41,13 +41,14 @@ def cold_start(bound: BoundTask, spline: BSpline) -> np.ndarray:
     passes exactly through the targets' postures. A fixed initial posture is kept."""
     model, task, q_init = bound.model, bound.task, bound.q_init
     anchors: list[tuple[float, np.ndarray, bool]] = []
-    held = True                            # the last station's loads could be held (else: elastic problem first)
+    beyond = False                         # the last station's loads proved beyond strength: elastic problem first
     for t, p, tol, q_reach, exact in _stations(bound):
         if q_init is not None and t < 1e-9:
             anchors.append((0.0, q_init, True))
             continue
         q, held, converged = holding_posture(model, p, tol, bound.structure, bound.load_parameters,
-                                             anchors[-1][1] if anchors else q_reach, elastic_first=not held)
+                                             anchors[-1][1] if anchors else q_reach, elastic_first=beyond)
+        beyond = converged and not held
         anchors.append((float(t), q if converged else posture_for(model, p, q_reach), exact))
     if q_init is not None and anchors[0][0] > 1e-9:
         anchors.insert(0, (0.0, q_init, True))
