@@ -49,9 +49,6 @@ class BodyMesh:
     bones: tuple[str, ...]      # weight columns: the rig's bone names, then STATIC
     weights: np.ndarray         # (V, len(bones)), rows sum to 1
 
-    def faces(self) -> list[list[int]]:
-        return [f.tolist() for f in np.split(self.face_vertices, np.cumsum(self.face_sizes)[:-1])]
-
     def dominant(self) -> np.ndarray:
         """(V,) the index into `bones` of each vertex's largest weight."""
         return self.weights.argmax(axis=1)
@@ -172,8 +169,8 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3 - 2 * x)
 
 
-def body_mesh(rm: RigMap, sex: str, stature: float, mass: float, data: dict | None = None) -> BodyMesh:
-    """The body mesh of `rm`'s rig for a body of this sex ("female" or "male"), stature (m) and mass (kg)."""
+def body_mesh(rm: RigMap, data: dict | None = None) -> BodyMesh:
+    """The body mesh of `rm`'s rig, for the body it was made for (its sex, stature and mass)."""
     d = mesh_data() if data is None else data
     names = [str(n) for n in d["landmark_names"]]
     regions = [str(r) for r in d["region_names"]]
@@ -181,7 +178,8 @@ def body_mesh(rm: RigMap, sex: str, stature: float, mass: float, data: dict | No
     missing = [s for s in (*TRUNK, *ARM.values(), "head_neck") if s not in seg]
     if missing:
         raise BodyMeshError(f"the rig has no segment {', '.join(missing)}: the body mesh needs the Santos segments")
-    V, L = _blend_templates(d, sex, weight_level(stature, mass))
+    stature = rm.stature
+    V, L = _blend_templates(d, rm.sex, weight_level(stature, rm.mass))
     lm = dict(zip(names, L))
     k = stature / (lm["head_top"][1] - lm["ground"][1])          # uniform: the body's stature
     V = (V - lm["spine4"]) * k
@@ -195,31 +193,31 @@ def body_mesh(rm: RigMap, sex: str, stature: float, mass: float, data: dict | No
     bones = tuple(b.name for b in rm.bones) + (STATIC,)
     col = {b: i for i, b in enumerate(bones)}
 
+    a = (neck[1] - root[1]) / lm["neck"][1]                      # the trunk's stretch: MakeHuman's neck on the rig's
+
     # ---- weights on the Santos bones ----
     R = d["regions"].astype(float)
     rid = {r: i for i, r in enumerate(regions)}
     W = np.zeros((len(V), len(bones)))
     heights = [seg[s].proximal[1] for s in TRUNK]
-    trunk_share = R[:, rid["rest"]] + R[:, rid["l_shoulder"]] + R[:, rid["l_arm"]]
-    y = V[:, 1] * (neck[1] - root[1]) / lm["neck"][1] + root[1]  # height on the rig's trunk
+    y = V[:, 1] * a + root[1]                                    # height on the rig's trunk
     above = [_smoothstep((y - h + BLEND) / (2 * BLEND)) for h in heights]
     W[:, col[STATIC]] += R[:, rid["rest"]] * (1 - above[0]) + R[:, rid["legs"]]
     for i, s in enumerate(TRUNK):
         part = above[i] - (above[i + 1] if i + 1 < len(TRUNK) else 0.0)
         W[:, col[bone_of[s]]] += R[:, rid["rest"]] * part
-    W[:, col[bone_of["upper_thorax"]]] += trunk_share - R[:, rid["rest"]]
+    W[:, col[bone_of["upper_thorax"]]] += R[:, rid["l_shoulder"]] + R[:, rid["l_arm"]]    # the left arm rides on it
     for region, s in ARM.items():
         W[:, col[bone_of[s]]] += R[:, rid[region]]
     W /= W.sum(axis=1, keepdims=True)
 
     # ---- fits per weight column ----
     # above the neck, MakeHuman's head is stretched first so that the trunk's stretch puts its top on the rig's
-    a = (neck[1] - root[1]) / lm["neck"][1]
     b = (head_top[1] - neck[1]) / (lm["head_top"][1] - lm["neck"][1])
     high = V[:, 1] > lm["neck"][1]
     V = V.copy()
     V[high, 1] = lm["neck"][1] + (V[high, 1] - lm["neck"][1]) * b / a
-    trunk = _Fit(np.zeros(3), root, np.eye(3), np.array([0.0, 1.0, 0.0]), (neck[1] - root[1]) / lm["neck"][1])
+    trunk = _Fit(np.zeros(3), root, np.eye(3), np.array([0.0, 1.0, 0.0]), a)
     legs = _Fit(np.zeros(3), root, np.eye(3), np.array([0.0, 1.0, 0.0]), (floor_y - root[1]) / lm["ground"][1])
     sh, el, wr, hd, th = (lm[n] for n in ("shoulder", "elbow", "wrist", "hand", "thumb"))
     clav_s, ua, fa, hand = (seg[ARM[r]] for r in ("r_clavicle", "r_upper_arm", "r_forearm", "r_hand"))

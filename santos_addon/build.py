@@ -190,18 +190,16 @@ def build_body(context: bpy.types.Context, ob: bpy.types.Object, rm: RigMap | No
     """(Re)build the armature's body as `display`; returns the display built ('SIMPLE' where the human mesh data
     is missing: bodymesh.BodyMeshError's message goes to the console)."""
     rm = rm or load_rigmap(ob.santos.rig_file or None)
-    collections = [c.users_collection for c in body_objects(ob)]
     for child in body_objects(ob):
         me = child.data
         bpy.data.objects.remove(child)
         if me is not None and me.users == 0:
             bpy.data.meshes.remove(me)
-    where = collections[0][0] if collections and collections[0] else (ob.users_collection[0] if ob.users_collection
-                                                                      else context.collection)
+    where = ob.users_collection[0] if ob.users_collection else context.collection
     if display == 'HUMAN':
         from .bodymesh import BodyMeshError, body_mesh
         try:
-            bm = body_mesh(rm, rm.sex, rm.stature, rm.mass)
+            bm = body_mesh(rm)
         except BodyMeshError as e:
             print(f"Santos: {e}; showing the simple body")
             display = 'SIMPLE'
@@ -209,7 +207,8 @@ def build_body(context: bpy.types.Context, ob: bpy.types.Object, rm: RigMap | No
             _human(ob, bm, where)
     if display == 'SIMPLE':
         _capsules(ob, rm, where)
-    ob.santos["body_display_built"] = display
+    ob.santos["body_display_built"] = display      # what is built: the display property's update compares with it
+    ob.santos.body_display = display
     return display
 
 

@@ -198,7 +198,6 @@ def build_body_rig(context: bpy.types.Context, body: Body | None, rig_file: str 
     path = rig_file_for(body, user_folder("bodies")) if body is not None else rig_file
     ob = build_rig(context, path, name=name, display=display)
     st = ob.santos
-    st.body_display = ob.santos.get("body_display_built", display)
     st.body_name = body.name if body is not None else ""
     st.body_spec = json.dumps(body.spec()) if body is not None else ""
     if body is not None:

@@ -37,7 +37,7 @@ def test_the_data_is_reproducible_and_states_its_cc0_origin(data):
     assert np.allclose(data["regions"].sum(axis=1), 1.0, atol=1e-5)
 
 
-def test_a_broken_data_file_is_named(tmp_path):
+def test_a_missing_data_file_is_named(tmp_path):
     bad = tmp_path / "body_mesh.npz"
     with pytest.raises(BodyMeshError, match="missing"):
         mesh_data(str(bad))
@@ -48,7 +48,7 @@ def test_each_body_stands_on_its_floor_at_its_stature_with_its_joints_inside(dat
     body = Body.from_spec(spec)
     rm = load_rigmap(rig_file_for(body, tmp_path))
     assert (rm.sex, rm.stature, rm.mass) == (body.sex, body.stature, body.mass)
-    m = body_mesh(rm, rm.sex, rm.stature, rm.mass, data)
+    m = body_mesh(rm, data)
     seg = {s.name: s for s in rm.segments}
     head_top = seg["head_neck"].distal
     floor = head_top[1] - body.stature

@@ -163,21 +163,11 @@ def reduce(base: np.ndarray, faces: list[list[int]]) -> tuple[np.ndarray, list[l
     ob.evaluated_get(dg).to_mesh_clear()
     bpy.data.objects.remove(ob)
     bpy.data.meshes.remove(me)
-    # every kept vertex sits where a base vertex was: find it
-    order = np.lexsort(base.T)
-    keys = base[order]
-    kept = np.empty(len(co), int)
-    for j, c in enumerate(co):
-        lo = np.searchsorted(keys[:, 2], c[2] - 1e-6)
-        hi = np.searchsorted(keys[:, 2], c[2] + 1e-6, side="right")
-        cand = order[lo:hi] if hi > lo else np.arange(len(base))
-        d = np.abs(base[cand] - c).max(axis=1)
-        if d.min() > 1e-5:
-            d_all = np.abs(base - c).max(axis=1)
-            cand, d = np.arange(len(base)), d_all
-        if d.min() > 1e-5:
-            sys.exit(f"un-subdivide moved vertex {j} by {d.min():.2e}: cannot carry shapes over by index")
-        kept[j] = cand[d.argmin()]
+    # every kept vertex sits where a base vertex was (to float32 precision): find it
+    from scipy.spatial import cKDTree
+    dist, kept = cKDTree(base).query(co)
+    if dist.max() > 1e-5:
+        sys.exit(f"un-subdivide moved a vertex by {dist.max():.2e}: cannot carry shapes over by index")
     return kept, polys
 
 
