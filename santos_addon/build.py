@@ -278,6 +278,8 @@ def _human(ob: bpy.types.Object, bm, where: bpy.types.Collection) -> None:
         mod.object, mod.use_deform_preserve_volume = ob, True
         sub = piece.modifiers.new("Subdivision", 'SUBSURF')
         sub.levels = sub.render_levels = 1
+        if bone == STATIC:
+            piece.color = SKIN                       # Workbench's object colour: the static piece is never keyed
         piece.hide_select = True
         piece["santos_segment"] = label
         piece[BODY_PROP] = "" if bone == STATIC else bone

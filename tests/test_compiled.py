@@ -53,7 +53,8 @@ def test_auto_mode_compiles_in_the_background_while_the_vm_serves(kernel_cache, 
     assert nlp.compiled == ()                                   # the VM serves this build
     assert time.perf_counter() - t0 < 20                        # and it did not wait for a compiler
     folder = kernel_cache / "kernels"
-    assert len(list(folder.glob("*.lock"))) == len(COMPILED)    # one detached compile per kernel, under way
+    under_way = {p.stem for p in folder.glob("*.lock")} | {p.stem for p in folder.glob("*.so")}
+    assert len(under_way) == len(COMPILED)      # one detached compile per kernel, under way (a small one may be done)
     deadline = time.time() + 600
     while time.time() < deadline and len(list(folder.glob("*.so"))) < len(COMPILED):
         time.sleep(1.0)
