@@ -34,8 +34,8 @@ from ..solver.task import Task, TaskError
 from . import job as jobs
 from . import service
 from .bodyrig import Body, BodyError, parse_bodies, rig_file_for
-from .build import HEAT_PROP, build_rig, heat_material
-from .colormap import heat_rgb
+from .build import build_rig
+from .colormap import heat_rgb, srgb_to_linear
 from .keying import apply_result, frames_for, rigmap_of
 from .rigmap import to_blender
 
@@ -210,13 +210,12 @@ def frame_camera(scene: bpy.types.Scene, ob: bpy.types.Object, times: np.ndarray
 
 
 def add_legend(scene: bpy.types.Scene, title: str) -> bpy.types.Object:
-    """The colour legend and a caption, fixed in front of the camera: 20 swatches on the heat material's scale
-    (each an object whose torque ratio is its position), labels, and the caption text (returned, for updates)."""
+    """The colour legend and a caption, fixed in front of the camera: 20 swatches of the heat map's scale
+    (each coloured as the heat map at its position), labels, and the caption text (returned, for updates)."""
     cam = scene.camera
     scale = cam.data.ortho_scale
     aspect = scene.render.resolution_x / scene.render.resolution_y
     width, height = scale, scale / aspect
-    mat = heat_material()
     n = 20
     y0 = -height / 2 + cam.data.shift_y * width + 0.05 * height          # the view's bottom, shifted
     x0 = -0.35 * width
@@ -225,8 +224,9 @@ def add_legend(scene: bpy.types.Scene, title: str) -> bpy.types.Object:
     for i in range(n):
         x = x0 + i * sw
         verts = [(x, y0, -1.0), (x + sw, y0, -1.0), (x + sw, y0 + 0.025 * height, -1.0), (x, y0 + 0.025 * height, -1.0)]
-        sq = _mesh_object(f"legend {i:02d}", verts, [(0, 1, 2, 3)], mat, (*rgb[i], 1.0))
-        sq[HEAT_PROP] = (i + 0.5) / n
+        colour = (*srgb_to_linear(rgb[i]).tolist(), 1.0)       # scene-linear, as the heat materials' colours
+        sq = _mesh_object(f"legend {i:02d}", verts, [(0, 1, 2, 3)], _flat_material(f"Santos legend {i:02d}", colour),
+                          colour)
         sq.parent = cam
     texts = []
     for body, x, y, size in (("0 %", x0, y0 - 0.035 * height, 0.025), ("100 % of the joint's torque limit",
@@ -257,7 +257,7 @@ def configure_render(scene: bpy.types.Scene, engine: str, resolution: tuple[int,
     world.color = (0.92, 0.92, 0.92)
     if engine == "workbench":
         sh = scene.display.shading
-        sh.light, sh.color_type = 'FLAT', 'OBJECT'
+        sh.light, sh.color_type = 'FLAT', 'MATERIAL'
         sh.show_object_outline, sh.object_outline_color = True, (0.1, 0.1, 0.1)
     else:
         world.use_nodes = True

@@ -3,13 +3,15 @@
 
 One bone per joint group (rigmap), Euler rotation mode per bone so that each channel is one DOF, unused channels
 locked, and a bone that never moves (STATIC_BONE) for the pelvis and legs. The body, either:
-- 'HUMAN' (default): MakeHuman's CC0 body shaped and fitted to the rig (bodymesh.py), skinned to the bones with
-  an Armature modifier (preserve volume) and one subdivision level. It is one mesh cut into pieces by each
-  vertex's main bone, the pieces sharing their border vertices and weights, so they deform alike and show no
-  cracks, and each piece takes its bone's heat colour (keying.py). The static piece is plain skin.
+- 'HUMAN' (default): MakeHuman's CC0 body shaped and fitted to the rig (bodymesh.py), one mesh skinned to the
+  bones with an Armature modifier (preserve volume) and one subdivision level. Each face takes the material of
+  its vertices' main bone, so the heat colours follow the segments on one continuous surface (no cracks, no
+  seams); the static faces are plain skin.
 - 'SIMPLE': one capsule per body segment, parented to its bone, sized from the segment's mass (a cylinder of
   density 1000 kg/m^3): fast, for old machines.
-Both use the heat-map material; keying.py colours each body object by its bone.
+Both colour their bones' parts with the rig's own heat material per bone (bone_material): a copy of the shared
+heat map reading the body object's santos_heat_<bone> (Eevee, Cycles), with the colour keyed as the material's
+viewport colour too (Workbench's Material colour); keying.py keys both.
 """
 from __future__ import annotations
 
@@ -24,17 +26,19 @@ from mathutils import Matrix, Vector
 from .colormap import STOPS, srgb_to_linear
 from .rigmap import RigMap, load_rigmap, to_blender
 
-__all__ = ["build_rig", "build_body", "heat_material", "capsule", "MATERIAL", "RATIO_PROP", "HEAT_PROP",
-           "HEAT_SWITCH", "STATIC_BONE", "BODY_PROP", "DISPLAYS"]
+__all__ = ["build_rig", "build_body", "body_objects", "heat_material", "bone_material", "heat_materials", "heat_prop",
+           "capsule", "MATERIAL", "RATIO_PROP", "HEAT_SWITCH", "STATIC_BONE", "BODY_PROP", "RIG_PROP", "DISPLAYS",
+           "SKIN"]
 
 MATERIAL = "Santos heat map"
 RATIO_PROP = "santos_torque_ratio"     # per pose bone: worst |tau| / tau_max over its DOFs, keyed per frame
-HEAT_PROP = "santos_heat"              # per body mesh: the heat map's value in [0, 1] (keying.py), read by the material
+HEAT_PROP = "santos_heat"              # heat_prop(bone): per body object, the bone's heat value in [0, 1] (keying.py)
 HEAT_SWITCH = "Heat map on"            # the material's value node: 1 heat colours, 0 plain
 SKIN = (0.80, 0.62, 0.50, 1.0)
 SKIN_MATERIAL = "Santos skin"          # plain skin: the body's static piece
 STATIC_BONE = "santos_static"          # a bone that never moves: the pelvis and legs deform with it
-BODY_PROP = "santos_bone"              # per body object: the bone whose heat colours it ("" for none)
+BODY_PROP = "santos_bone"              # per heat material: the bone whose heat colours it
+RIG_PROP = "santos_rig"                # per heat material: the rig_id of the armature that owns it
 DISPLAYS = ('HUMAN', 'SIMPLE')
 
 
@@ -70,16 +74,24 @@ def capsule(p0: np.ndarray, p1: np.ndarray, radius: float, sides: int = 16, ring
     return np.array(verts), faces
 
 
+def heat_prop(bone: str) -> str:
+    """The body object's custom property holding `bone`'s heat value in [0, 1], read by its heat material."""
+    return f"{HEAT_PROP}_{bone}"
+
+
 def heat_material() -> bpy.types.Material:
-    """The shared body material: the object's keyed torque ratio through the viridis ramp, or plain skin."""
+    """The shared heat map: an object's keyed santos_heat through the viridis ramp, or plain skin (the template
+    of every bone's material, the panel's colour scale and the renders' legend)."""
     mat = bpy.data.materials.get(MATERIAL)
     if mat is not None:
         return mat
     mat = bpy.data.materials.new(MATERIAL)
+    mat.diffuse_color = SKIN
     mat.use_nodes = True
     nt = mat.node_tree
     bsdf = next(n for n in nt.nodes if n.type == 'BSDF_PRINCIPLED')
     attr = nt.nodes.new("ShaderNodeAttribute")
+    attr.name = attr.label = "Heat value"
     attr.attribute_type, attr.attribute_name = 'OBJECT', HEAT_PROP
     ramp = nt.nodes.new("ShaderNodeValToRGB")
     ramp.name = ramp.label = "Heat (viridis)"
@@ -102,9 +114,34 @@ def heat_material() -> bpy.types.Material:
     nt.links.new(ramp.outputs["Color"], ins["B_Color"])
     out = {s.identifier: s for s in mix.outputs}
     nt.links.new(out["Result_Color"], bsdf.inputs["Base Color"])
+    bsdf.inputs["Roughness"].default_value = 0.6
     for node, x in ((attr, -900), (ramp, -650), (switch, -650), (mix, -300)):
         node.location = (x, 300 if node is not switch else 0)
     return mat
+
+
+def bone_material(ob: bpy.types.Object, bone: str) -> bpy.types.Material:
+    """The armature `ob`'s own heat material for `bone` (made on first use): the heat map reading the body
+    object's heat_prop(bone), its viewport colour skin until keyed."""
+    rig = ob.santos.rig_id
+    for mat in bpy.data.materials:
+        if mat.get(RIG_PROP) == rig and mat.get(BODY_PROP) == bone:
+            return mat
+    mat = heat_material().copy()
+    mat.name = f"{ob.name} heat {bone}"
+    mat[RIG_PROP], mat[BODY_PROP] = rig, bone
+    mat.node_tree.nodes["Heat value"].attribute_name = heat_prop(bone)
+    mat.node_tree.nodes[HEAT_SWITCH].outputs[0].default_value = \
+        heat_material().node_tree.nodes[HEAT_SWITCH].outputs[0].default_value
+    mat.diffuse_color = SKIN
+    return mat
+
+
+def heat_materials(ob: bpy.types.Object | None = None) -> list[bpy.types.Material]:
+    """The heat materials of armature `ob` (every rig's, and the shared template, for None)."""
+    if ob is None:
+        return [m for m in bpy.data.materials if m.name == MATERIAL or RIG_PROP in m]
+    return [m for m in bpy.data.materials if m.get(RIG_PROP) == ob.santos.rig_id]
 
 
 def _segment_radius(mass: float, length: float) -> float:
@@ -181,7 +218,7 @@ def build_rig(context: bpy.types.Context, rig_path: str | Path | None = None, na
 
 
 def body_objects(ob: bpy.types.Object) -> list[bpy.types.Object]:
-    """The body objects (capsules or human pieces) of a Santos armature."""
+    """The body objects (the human mesh, or the capsules) of a Santos armature."""
     return [c for c in ob.children if "santos_segment" in c]
 
 
@@ -214,7 +251,6 @@ def build_body(context: bpy.types.Context, ob: bpy.types.Object, rm: RigMap | No
 
 def _capsules(ob: bpy.types.Object, rm: RigMap, where: bpy.types.Collection) -> None:
     name = ob.name
-    mat = heat_material()
     for s in rm.segments:
         bone = rm.bone(s.bone)
         length = float(np.linalg.norm(s.distal - s.proximal))
@@ -223,9 +259,8 @@ def _capsules(ob: bpy.types.Object, rm: RigMap, where: bpy.types.Collection) -> 
         local = (verts - bone.head) @ bone.rest        # bone-local coordinates: rest^T (v - head)
         me = bpy.data.meshes.new(f"{name} {s.name}")
         me.from_pydata(local.tolist(), [], faces)
-        me.materials.append(mat)
-        for poly in me.polygons:
-            poly.use_smooth = True
+        me.materials.append(bone_material(ob, s.bone))
+        me.polygons.foreach_set("use_smooth", [True] * len(me.polygons))
         seg = bpy.data.objects.new(f"{name} {s.name}", me)
         where.objects.link(seg)
         seg.parent = ob
@@ -235,52 +270,49 @@ def _capsules(ob: bpy.types.Object, rm: RigMap, where: bpy.types.Collection) -> 
         seg.matrix_basis = Matrix.Translation((0.0, -bone.length, 0.0))   # bone parents sit at the tail
         seg.hide_select = True
         seg["santos_segment"] = s.name
-        seg[BODY_PROP] = s.bone
-        seg[HEAT_PROP] = 0.0
+        seg[heat_prop(s.bone)] = 0.0
+
+
+def face_bones(bm) -> np.ndarray:
+    """(F,) per face of a bodymesh.BodyMesh, the column of bm.bones that most of its vertices mainly follow."""
+    main = bm.dominant()
+    sizes, flat = bm.face_sizes, bm.face_vertices
+    face_of = np.repeat(np.arange(len(sizes)), sizes)
+    counts = np.zeros((len(sizes), len(bm.bones)), int)
+    np.add.at(counts, (face_of, main[flat]), 1)
+    return counts.argmax(axis=1)
 
 
 def _human(ob: bpy.types.Object, bm, where: bpy.types.Collection) -> None:
-    """The skinned human body (a bodymesh.BodyMesh), one object per main bone, parented to the armature."""
+    """The skinned human body (a bodymesh.BodyMesh) as one mesh parented to the armature: a vertex group per bone,
+    a material slot per bone (its heat material; the static faces plain skin)."""
     from .bodymesh import STATIC
     V = to_blender(bm.vertices)
-    main = bm.dominant()
     sizes, flat = bm.face_sizes, bm.face_vertices
     starts = np.r_[0, np.cumsum(sizes)[:-1]]
-    face_main = np.array([np.bincount(main[flat[a:a + k]], minlength=len(bm.bones)).argmax()
-                          for a, k in zip(starts, sizes)])
-    heat, skin = heat_material(), skin_material()
+    me = bpy.data.meshes.new(f"{ob.name} body")
+    me.from_pydata(V.tolist(), [], [flat[a:a + k].tolist() for a, k in zip(starts, sizes)])
+    slot = {}
     for col, bone in enumerate(bm.bones):
-        picked = np.flatnonzero(face_main == col)
-        if not len(picked):
-            continue
-        faces = [flat[starts[f]:starts[f] + sizes[f]] for f in picked]
-        used = np.unique(np.concatenate(faces))
-        local = np.full(len(V), -1)
-        local[used] = np.arange(len(used))
-        label = "body" if bone == STATIC else bone
-        me = bpy.data.meshes.new(f"{ob.name} {label}")
-        me.from_pydata(V[used].tolist(), [], [local[f].tolist() for f in faces])
-        me.materials.append(skin if bone == STATIC else heat)
-        me.polygons.foreach_set("use_smooth", [True] * len(me.polygons))
-        piece = bpy.data.objects.new(f"{ob.name} {label}", me)
-        where.objects.link(piece)
-        piece.parent = ob
-        piece.matrix_parent_inverse = Matrix.Identity(4)
-        W = bm.weights[used]
-        for k, b in enumerate(bm.bones):
-            nz = np.flatnonzero(W[:, k] > 1e-6)
-            if not len(nz):
-                continue
-            vg = piece.vertex_groups.new(name=STATIC_BONE if b == STATIC else b)
-            for i in nz:
-                vg.add([int(i)], float(W[i, k]), 'REPLACE')
-        mod = piece.modifiers.new("Armature", 'ARMATURE')
-        mod.object, mod.use_deform_preserve_volume = ob, True
-        sub = piece.modifiers.new("Subdivision", 'SUBSURF')
-        sub.levels = sub.render_levels = 1
-        if bone == STATIC:
-            piece.color = SKIN                       # Workbench's object colour: the static piece is never keyed
-        piece.hide_select = True
-        piece["santos_segment"] = label
-        piece[BODY_PROP] = "" if bone == STATIC else bone
-        piece[HEAT_PROP] = 0.0
+        me.materials.append(skin_material() if bone == STATIC else bone_material(ob, bone))
+        slot[col] = len(me.materials) - 1
+    me.polygons.foreach_set("material_index", [slot[c] for c in face_bones(bm).tolist()])
+    me.polygons.foreach_set("use_smooth", [True] * len(me.polygons))
+    body = bpy.data.objects.new(f"{ob.name} body", me)
+    where.objects.link(body)
+    body.parent = ob
+    body.matrix_parent_inverse = Matrix.Identity(4)
+    for k, b in enumerate(bm.bones):
+        nz = np.flatnonzero(bm.weights[:, k] > 1e-6)
+        vg = body.vertex_groups.new(name=STATIC_BONE if b == STATIC else b)
+        for i in nz:
+            vg.add([int(i)], float(bm.weights[i, k]), 'REPLACE')
+        if b != STATIC:
+            body[heat_prop(b)] = 0.0
+    mod = body.modifiers.new("Armature", 'ARMATURE')
+    mod.object, mod.use_deform_preserve_volume = ob, True
+    sub = body.modifiers.new("Subdivision", 'SUBSURF')
+    sub.levels = sub.render_levels = 1
+    body.color = SKIN
+    body.hide_select = True
+    body["santos_segment"] = "body"

@@ -6,7 +6,8 @@ Keyed on every output sample, time t (s) at frame  scene.frame_start + t * fps:
 - per pose bone, custom properties  tau_<joint>  (N m) for each of its DOFs and  santos_torque_ratio  (the worst
   |tau| / tau_max over its DOFs), and its viewport colour (viridis of that ratio, colormap.py);
 - on the armature object  santos_metabolic_rate_W, santos_power_W, santos_heat_W, santos_basal_W;
-- on each body mesh its bone's heat value  santos_heat  (read by the material) and its object colour.
+- on each body object, per bone it shows, the heat value  santos_heat_<bone>  (read by the bone's heat material,
+  build.py), and on that material its viewport colour (what Workbench shows in Material colour).
 The result file is kept in the .blend as a text block, and the panel's summary is filled in.
 """
 from __future__ import annotations
@@ -19,8 +20,8 @@ from typing import Any
 import bpy
 import numpy as np
 
-from .build import BODY_PROP, HEAT_PROP, HEAT_SWITCH, MATERIAL, RATIO_PROP
-from .colormap import heat_rgb
+from .build import BODY_PROP, HEAT_SWITCH, RATIO_PROP, SKIN, body_objects, heat_materials, heat_prop
+from .colormap import heat_rgb, srgb_to_linear
 from .rigmap import RigMap, load_rigmap
 
 __all__ = ["apply_result", "show_heat", "switch_heat_source", "key_heat", "heat_values", "rigmap_of", "frames_for",
@@ -228,22 +229,27 @@ def heat_values(d: dict, rm: RigMap, source: str) -> dict[str, np.ndarray]:
     return {b.name: np.max(ratio[:, [c.index for c in b.channels]], axis=1) for b in rm.bones}
 
 
+def _action_fcurves(owner: bpy.types.ID):
+    """The F-curves of owner's action (slotted actions on 4.4+, Action.fcurves before)."""
+    ad = owner.animation_data
+    action = ad.action
+    if hasattr(action, "layers") and action.layers:
+        return action.layers[0].strips[0].channelbag(ad.action_slot).fcurves
+    return action.fcurves
+
+
 def _drop_fcurves(owner: bpy.types.ID, keep: callable) -> None:
     ad = owner.animation_data
     if ad is None or ad.action is None:
         return
-    action = ad.action
-    if hasattr(action, "layers") and action.layers:
-        curves = action.layers[0].strips[0].channelbag(ad.action_slot).fcurves
-    else:
-        curves = action.fcurves
+    curves = _action_fcurves(owner)
     for fc in [fc for fc in curves if not keep(fc.data_path)]:
         curves.remove(fc)
 
 
 def key_heat(ob: bpy.types.Object, d: dict, rm: RigMap, frames: np.ndarray, name: str, source: str) -> None:
-    """(Re)key the heat map from `source`: bone colours in the armature's action, and each body mesh's
-    santos_heat and object colour in its own action."""
+    """(Re)key the heat map from `source`: bone colours in the armature's action; each body object's heat values
+    (its own action) and each heat material's viewport colour (the material's action)."""
     values = heat_values(d, rm, source)
     _drop_fcurves(ob, lambda path: ".color.custom." not in path)
     keyer = _Keyer(ob, None)
@@ -253,17 +259,21 @@ def key_heat(ob: bpy.types.Object, d: dict, rm: RigMap, frames: np.ndarray, name
             for k in range(3):
                 shade = rgb[:, k] if which == "normal" else np.minimum(1.0, rgb[:, k] * 0.6 + 0.4)
                 keyer.key(f'pose.bones["{b.name}"].color.custom.{which}', k, frames, shade, group=b.name)
-    for seg in (c for c in ob.children if "santos_segment" in c):
-        v = values.get(seg.get(BODY_PROP, seg.parent_bone))
+    for body in body_objects(ob):
+        bones = [m[BODY_PROP] for m in body.data.materials if m is not None and m.get(BODY_PROP) in values]
+        body_keys = _Keyer(body, f"{name} {body['santos_segment']}")
+        for bone in bones:
+            body[heat_prop(bone)] = 0.0
+            body_keys.key(f'["{heat_prop(bone)}"]', 0, frames, values[bone], group=bone)
+    for mat in heat_materials(ob):
+        v = values.get(mat.get(BODY_PROP))
         if v is None:
             continue
-        seg_keys = _Keyer(seg, f"{name} {seg['santos_segment']}")
-        seg[HEAT_PROP] = 0.0
-        seg_keys.key(f'["{HEAT_PROP}"]', 0, frames, v)
-        rgb = heat_rgb(v)
+        linear = srgb_to_linear(heat_rgb(v))           # the material colour is scene-linear, as the ramp's stops
+        mat_keys = _Keyer(mat, f"{name} {mat[BODY_PROP]}")
         for k in range(3):
-            seg_keys.key("color", k, frames, rgb[:, k])
-        seg_keys.key("color", 3, frames, np.ones_like(v))
+            mat_keys.key("diffuse_color", k, frames, linear[:, k])
+        mat_keys.key("diffuse_color", 3, frames, np.ones_like(v))
 
 
 def switch_heat_source(ob: bpy.types.Object) -> None:
@@ -277,15 +287,24 @@ def switch_heat_source(ob: bpy.types.Object) -> None:
     scene = bpy.context.scene
     key_heat(ob, d, rigmap_of(ob), frames_for(scene, np.asarray(d["times"], float)),
              str(d.get("task_name") or st.task_name), st.heat_source)
+    show_heat(ob, st.show_heat)
     scene.frame_set(scene.frame_current)
 
 
 def show_heat(ob: bpy.types.Object, on: bool) -> None:
-    """Switch the armature's bones and body between the torque heat map and their plain colours."""
+    """Switch the armature's bones and body between the torque heat map and their plain colours (in the shaded
+    materials by their switch node; in Workbench by muting the keyed viewport colours)."""
     if ob is None or ob.type != 'ARMATURE':
         return
     for pb in ob.pose.bones:
         pb.color.palette = 'CUSTOM' if on else 'DEFAULT'
-    mat = bpy.data.materials.get(MATERIAL)
-    if mat is not None and mat.node_tree is not None and HEAT_SWITCH in mat.node_tree.nodes:
-        mat.node_tree.nodes[HEAT_SWITCH].outputs[0].default_value = 1.0 if on else 0.0
+    for mat in heat_materials(None):
+        if mat.node_tree is not None and HEAT_SWITCH in mat.node_tree.nodes:
+            mat.node_tree.nodes[HEAT_SWITCH].outputs[0].default_value = 1.0 if on else 0.0
+    for mat in heat_materials(ob):
+        ad = mat.animation_data
+        curves = _action_fcurves(mat) if ad is not None and ad.action is not None else []
+        for fc in curves:
+            fc.mute = not on
+        if not on:
+            mat.diffuse_color = SKIN

@@ -48,7 +48,7 @@ def _setup():
         space = area.spaces.active
         space.show_region_ui = True
         space.shading.type = 'SOLID'
-        space.shading.color_type = 'OBJECT'
+        space.shading.color_type = 'MATERIAL'        # the heat materials' keyed viewport colours
         space.overlay.show_floor = True
         bpy.ops.view3d.view_axis(type='LEFT')           # from the character's right side (-X)
         bpy.ops.view3d.view_all(center=False)

@@ -125,14 +125,20 @@ def test_rig_maps_every_dof_to_one_channel_and_matches_solver_fk_at_rest(santos,
         pb = ob.pose.bones[b.name]
         assert pb.rotation_mode == b.rotation_mode
         assert [not pb.lock_rotation[a] for a in range(3)] == [a in {c.axis for c in b.channels} for a in range(3)]
-    pieces = [c for c in ob.children if "santos_segment" in c]        # the human body: a piece per bone, and the static one
-    assert sorted(c["santos_bone"] for c in pieces) == sorted([b.name for b in rm.bones] + [""])
-    assert all(c.type == 'MESH' and c.parent_type == 'OBJECT' and c.modifiers[0].object == ob for c in pieces)
+    bodies = [c for c in ob.children if "santos_segment" in c]        # the human body: one skinned mesh
+    assert len(bodies) == 1 and bodies[0].type == 'MESH' and bodies[0].modifiers[0].object == ob
+    body = bodies[0]
+    shown = [m.get("santos_bone") for m in body.data.materials]
+    assert sorted(b for b in shown if b) == sorted(b.name for b in rm.bones)      # a heat material per bone, and skin
+    assert sorted(vg.name for vg in body.vertex_groups) == sorted([b.name for b in rm.bones] + ["santos_static"])
+    used = {body.data.materials[p.material_index].get("santos_bone") for p in body.data.polygons}
+    assert used == set(shown)                                           # every bone shows on some faces
     ob.santos.body_display = 'SIMPLE'                                   # the capsules instead
     segs = [c for c in ob.children if "santos_segment" in c]
     assert len(segs) == len(rm.segments) and all(c.parent_type == 'BONE' and c.type == 'MESH' for c in segs)
+    assert all(c.data.materials[0]["santos_bone"] == c.parent_bone for c in segs)
     ob.santos.body_display = 'HUMAN'
-    assert len([c for c in ob.children if "santos_segment" in c]) == len(pieces)
+    assert len([c for c in ob.children if "santos_segment" in c]) == 1
     # a random posture set through the channels: bone heads and the grip equal the solver's FK
     assert _pose_matches_fk(ob, santos, model, rng_seed=3) < 1e-6
 
@@ -224,24 +230,39 @@ def test_heat_map_colours_follow_the_torques(predicted, santos):
     lo, hi = int(np.argmin(ratio)), int(np.argmax(ratio))
     assert ratio[hi] > ratio[lo] + 0.05
     seen = {}
-    forearm_mesh = next(c for c in ob.children if c.get("santos_bone") == "forearm")
+    body = next(c for c in ob.children if "santos_segment" in c)
+    material = next(m for m in body.data.materials if m.get("santos_bone") == "forearm")
+    srgb_to_linear = addon(santos, "colormap").srgb_to_linear
     for k in (lo, hi):
         _set_frame(scene, float(frames[k]))
         dg = bpy.context.evaluated_depsgraph_get()
         pb = ob.evaluated_get(dg).pose.bones["forearm"]
         colour = np.array(pb.color.custom.normal)
-        bone_ratio = max(np.asarray(res["torque_ratio"])[k, [res["joint_names"].index(j)
-                                                             for j in ("elbow_flexion", "forearm_pronation")]])
+        bone_ratio = forearm_ratio(res, k)
         assert colour == pytest.approx(heat_rgb(bone_ratio), abs=2e-3)
-        assert forearm_mesh.evaluated_get(dg)["santos_heat"] == pytest.approx(bone_ratio, abs=1e-5)
+        assert body.evaluated_get(dg)["santos_heat_forearm"] == pytest.approx(bone_ratio, abs=1e-5)
+        # Workbench's Material colour: the bone's material, keyed in scene-linear colour
+        assert np.array(material.diffuse_color)[:3] == pytest.approx(srgb_to_linear(heat_rgb(bone_ratio)), abs=3e-3)
         seen[k] = colour
     assert np.abs(seen[hi] - seen[lo]).max() > 0.05
     assert pb.color.palette == 'CUSTOM'
     ob.santos.show_heat = False
     assert all(p.color.palette == 'DEFAULT' for p in ob.pose.bones)
     assert bpy.data.materials["Santos heat map"].node_tree.nodes["Heat map on"].outputs[0].default_value == 0.0
+    assert material.node_tree.nodes["Heat map on"].outputs[0].default_value == 0.0
+    _set_frame(scene, float(frames[hi]))
+    assert tuple(material.diffuse_color) == pytest.approx(addon(santos, "build").SKIN)     # plain skin in Workbench
     ob.santos.show_heat = True
     assert all(p.color.palette == 'CUSTOM' for p in ob.pose.bones)
+    _set_frame(scene, float(frames[hi]))
+    assert np.array(material.diffuse_color)[:3] == pytest.approx(srgb_to_linear(heat_rgb(forearm_ratio(res, hi))),
+                                                                 abs=3e-3)
+
+
+def forearm_ratio(res: dict, k: int) -> float:
+    """The forearm bone's heat value at sample k: its worst torque ratio."""
+    return max(np.asarray(res["torque_ratio"])[k, [res["joint_names"].index(j)
+                                                   for j in ("elbow_flexion", "forearm_pronation")]])
 
 
 def test_ergonomics_in_the_panel_keyed_and_as_heat_source(predicted, santos):
@@ -649,8 +670,9 @@ def test_changing_the_body_rebuilds_the_rig_and_keeps_the_task(santos, scene):
     assert st.body_name == "male-95" and [t.object for t in st.targets] == empties
     assert (st.mass, st.objective, st.control_points, st.task_name) == (2.0, 'effort', 7, "reach for all")
     assert tuple(st.force) == pytest.approx((0.0, 5.0, 0.0))
-    pieces = [c for c in bpy.data.objects if c.parent == new]        # the human body: a piece per bone and the static one
-    assert sorted(c["santos_bone"] for c in pieces) == sorted([b.name for b in addon(santos, "keying").rigmap_of(new).bones] + [""])
+    bodies = [c for c in bpy.data.objects if c.parent == new]        # the human body: one mesh, a material per bone
+    assert len(bodies) == 1 and sorted(m["santos_bone"] for m in bodies[0].data.materials if "santos_bone" in m) == \
+        sorted(b.name for b in addon(santos, "keying").rigmap_of(new).bones)
     assert _pose_matches_fk(new, santos, body_model("male", percentile=95)) < 1e-3
     task = addon(santos, "taskfile").build_task(addon(santos, "ops").task_settings(new))
     assert task["body"] == {"sex": "male", "percentile": 95.0} and task["model"] is None
