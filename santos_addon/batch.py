@@ -22,6 +22,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import bpy
@@ -36,12 +37,17 @@ from . import service
 from .bodyrig import Body, BodyError, parse_bodies, rig_file_for
 from .build import build_rig
 from .colormap import heat_rgb, srgb_to_linear
+from .bodymesh import floor_height
 from .keying import apply_result, frames_for, rigmap_of
 from .rigmap import to_blender
+from .sheetplots import render_footer
 
 __all__ = ["main", "run_from_sys_argv", "run_batch", "parser"]
 
 MARKER = (1.0, 0.0, 0.85, 1.0)          # targets, path and load arrow: magenta, outside the viridis scale
+FLOOR = (0.80, 0.80, 0.78, 1.0)
+# the cameras' directions, in the armature's axes (Blender: -X its right, -Y its front), toward the camera
+VIEWS = {"three-quarter": (-0.8, -1.0, 0.32), "side": (-1.0, -0.5, 0.3)}
 KEY_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 ENGINES = {"workbench": "BLENDER_WORKBENCH", "eevee": "BLENDER_EEVEE_NEXT", "cycles": "CYCLES"}
 
@@ -56,6 +62,9 @@ def parser() -> argparse.ArgumentParser:
                          "the contact sheet; none: results only")
     ap.add_argument("--engine", choices=sorted(ENGINES), default="workbench")
     ap.add_argument("--resolution", type=int, nargs=2, default=(960, 720), metavar=("W", "H"))
+    ap.add_argument("--view", choices=sorted(VIEWS), default="three-quarter",
+                    help="three-quarter: perspective from the front right (default); side: orthographic from the "
+                         "right side")
     ap.add_argument("--blend", action="store_true", help="also save each task's scene as a .blend")
     ap.add_argument("--bodies", help="predict every task for each of these bodies, e.g. female-5,male-50,male-95 "
                                      "(default: the task's own body or bodies, else the Santos rig)")
@@ -178,8 +187,21 @@ def add_load_arrow(ob: bpy.types.Object) -> bpy.types.Object | None:
     return arrow
 
 
-def frame_camera(scene: bpy.types.Scene, ob: bpy.types.Object, times: np.ndarray, extra: list[Vector]) -> None:
-    """An orthographic camera from the right side, a little ahead, that frames the body over the motion and the targets."""
+def add_floor(ob: bpy.types.Object, radius: float = 0.9) -> bpy.types.Object:
+    """A light grey disc under the body, at the height its feet stand on (bodymesh.floor_height): it takes the
+    body's contact shadow."""
+    rm = rigmap_of(ob)
+    centre = ob.matrix_world @ Vector(to_blender(np.array([0.0, floor_height(rm), 0.0])))
+    a = np.linspace(0.0, 2 * math.pi, 64, endpoint=False)
+    verts = np.column_stack([centre.x + radius * np.cos(a), centre.y + radius * np.sin(a), np.full(64, centre.z)])
+    return _mesh_object("floor", verts, [tuple(range(64))], _flat_material("Santos floor", FLOOR), FLOOR)
+
+
+def frame_camera(scene: bpy.types.Scene, ob: bpy.types.Object, times: np.ndarray, extra: list[Vector],
+                 view: str = "three-quarter") -> None:
+    """A camera that frames the body over the whole motion and the `extra` points (world), leaving the bottom
+    15 % of the picture to the legend and the top 10 % to the caption: 'three-quarter', a perspective view
+    from the front right, a little above; or 'side', orthographic from the right side, a little ahead."""
     pts = list(extra)
     meshes = [c for c in ob.children if "santos_segment" in c]
     for f in frames_for(scene, times[:: max(1, len(times) // 6)]):
@@ -189,23 +211,38 @@ def frame_camera(scene: bpy.types.Scene, ob: bpy.types.Object, times: np.ndarray
             ev = m.evaluated_get(dg)
             pts += [ev.matrix_world @ Vector(c) for c in ev.bound_box]
     P = np.array(pts)
-    view = (ob.matrix_world.to_3x3() @ Vector((-1.0, -0.5, 0.3))).normalized()   # right side, a bit ahead and above
-    right = np.array((-view).cross(Vector((0, 0, 1))).normalized())
-    up = np.cross(right, -np.array(view))
-    u, v = P @ right, P @ up                                     # the points in the view's plane
-    w, h = float(np.ptp(u)) + 0.1, float(np.ptp(v)) + 0.1
+    toward = (ob.matrix_world.to_3x3() @ Vector(VIEWS[view])).normalized()     # from the scene to the camera
+    right = np.array((-toward).cross(Vector((0, 0, 1))).normalized())
+    back = np.array(toward)
+    up = np.cross(right, -back)
     aspect = scene.render.resolution_x / scene.render.resolution_y
-    H = max(h / 0.75, w / aspect / 0.9)                          # content in the middle 75 % of the height
-    centre = (u.min() + u.max()) / 2 * right + (v.min() + v.max()) / 2 * up
     cam_data = bpy.data.cameras.new("Santos camera")
-    cam_data.type = 'ORTHO'
-    cam_data.ortho_scale = max(H * aspect, H)
-    # the legend takes the bottom 15 %, the caption the top 10 %
-    cam_data.shift_y = (H * 0.35 - h / 2) / cam_data.ortho_scale
+    lo, hi = P.min(axis=0), P.max(axis=0)
+    centre = (lo + hi) / 2
+    rel = P - centre
+    u, v, w = rel @ right, rel @ up, rel @ back
+    if view == "side":
+        cam_data.type = 'ORTHO'
+        width, height = float(np.ptp(u)) + 0.1, float(np.ptp(v)) + 0.1
+        H = max(height / 0.75, width / aspect / 0.9)            # the content in the middle 75 % of the height
+        cam_data.ortho_scale = max(H * aspect, H)
+        centre = centre + (u.min() + u.max()) / 2 * right + (v.min() + v.max()) / 2 * up
+        cam_data.shift_y = (H * 0.35 - height / 2) / cam_data.ortho_scale
+        distance = 4.0
+    else:
+        cam_data.type = 'PERSP'
+        cam_data.lens, cam_data.sensor_width, cam_data.sensor_fit = 50.0, 36.0, 'HORIZONTAL'
+        tan_h = cam_data.sensor_width / (2 * cam_data.lens)
+        tan_v = tan_h / aspect
+        distance = float(np.max(w + np.maximum(np.abs(u) / (0.9 * tan_h), np.abs(v) / (0.75 * tan_v)))) + 0.05
+        y_img = v / ((distance - w) * 2 * tan_v)                # image heights, -0.5 (bottom) to 0.5 (top)
+        # the content's middle at 52.5 % of the height (shift_y is in units of the picture's width)
+        cam_data.shift_y = ((y_img.min() + y_img.max()) / 2 - 0.025) / aspect
+    cam_data.clip_start, cam_data.clip_end = 0.05, 100.0
     cam = bpy.data.objects.new("Santos camera", cam_data)
     scene.collection.objects.link(cam)
-    cam.location = Vector(centre.tolist()) + 4.0 * view
-    cam.rotation_euler = (-view).to_track_quat('-Z', 'Y').to_euler()
+    cam.location = Vector(centre.tolist()) + distance * toward
+    cam.rotation_euler = (-toward).to_track_quat('-Z', 'Y').to_euler()
     scene.camera = cam
 
 
@@ -213,7 +250,8 @@ def add_legend(scene: bpy.types.Scene, title: str) -> bpy.types.Object:
     """The colour legend and a caption, fixed in front of the camera: 20 swatches of the heat map's scale
     (each coloured as the heat map at its position), labels, and the caption text (returned, for updates)."""
     cam = scene.camera
-    scale = cam.data.ortho_scale
+    # the view's width at 1 m in front of the camera, where the legend sits
+    scale = cam.data.ortho_scale if cam.data.type == 'ORTHO' else cam.data.sensor_width / cam.data.lens
     aspect = scene.render.resolution_x / scene.render.resolution_y
     width, height = scale, scale / aspect
     n = 20
@@ -256,9 +294,14 @@ def configure_render(scene: bpy.types.Scene, engine: str, resolution: tuple[int,
     scene.world = world
     world.color = (0.92, 0.92, 0.92)
     if engine == "workbench":
+        # studio light, soft cast shadows (the contact shadow on the floor) and cavity shading for the form
         sh = scene.display.shading
-        sh.light, sh.color_type = 'FLAT', 'MATERIAL'
-        sh.show_object_outline, sh.object_outline_color = True, (0.1, 0.1, 0.1)
+        sh.light, sh.color_type, sh.studio_light = 'STUDIO', 'MATERIAL', 'paint.sl'   # soft, true colours
+        sh.show_shadows, sh.shadow_intensity = True, 0.35
+        sh.show_cavity, sh.cavity_type = True, 'WORLD'
+        sh.show_object_outline, sh.object_outline_color = True, (0.25, 0.25, 0.25)
+        scene.display.light_direction = (-0.35, -0.45, 0.82)
+        scene.display.shadow_focus = 0.6
     else:
         world.use_nodes = True
         bg = world.node_tree.nodes.get("Background")
@@ -268,9 +311,11 @@ def configure_render(scene: bpy.types.Scene, engine: str, resolution: tuple[int,
         if engine == "cycles":
             scene.cycles.samples, scene.cycles.device = 16, 'CPU'
         light = bpy.data.lights.new("Santos sun", 'SUN')
+        light.angle = math.radians(12.0)                       # a soft sun: blurred contact shadows
+        light.energy = 3.0
         lob = bpy.data.objects.new("Santos sun", light)
         scene.collection.objects.link(lob)
-        lob.rotation_euler = (math.radians(50), 0.0, math.radians(30))
+        lob.rotation_euler = (math.radians(35), 0.0, math.radians(-35))
     scene.render.image_settings.file_format = 'PNG'
 
 
@@ -299,16 +344,21 @@ def _image_pixels(path: Path) -> np.ndarray:
         bpy.data.images.remove(img)
 
 
-def contact_sheet(stills: list[Path], out: Path, columns: int = 3) -> None:
-    """Tile the key frames (each already carries the legend and the caption) into one PNG."""
+def contact_sheet(stills: list[Path], out: Path, columns: int = 3,
+                  footer: Callable[[int], Path] | None = None) -> None:
+    """Tile the key frames (each already carries the legend and the caption) into one PNG, with footer(width),
+    an image of the sheet's width (the plots and the summary, sheetplots.py), below them."""
     tiles = [_image_pixels(p) for p in stills]
     h, w = tiles[0].shape[:2]
     rows = math.ceil(len(tiles) / columns)
     pad = 8
-    sheet = np.ones(((h + pad) * rows + pad, (w + pad) * columns + pad, 4), np.float32)
+    width = (w + pad) * columns + pad
+    below = _image_pixels(footer(width)) if footer is not None else np.ones((0, width, 4), np.float32)
+    sheet = np.ones(((h + pad) * rows + pad + below.shape[0], width, 4), np.float32)
+    sheet[:below.shape[0]] = below                       # Blender's pixel rows run bottom up
     for k, t in enumerate(tiles):
         r, c = divmod(k, columns)
-        y = sheet.shape[0] - (r + 1) * (h + pad)          # Blender's pixel rows run bottom up
+        y = sheet.shape[0] - (r + 1) * (h + pad)
         x = pad + c * (w + pad)
         sheet[y:y + h, x:x + w] = t
     img = bpy.data.images.new("contact sheet", sheet.shape[1], sheet.shape[0], alpha=True)
@@ -329,16 +379,18 @@ def render_outputs(scene: bpy.types.Scene, ob: bpy.types.Object, result: dict, f
     out: dict = {}
     stills_dir = folder / "frames"
     stills_dir.mkdir(exist_ok=True)
-    key = []
+    key, key_times = [], []
     for frac in KEY_FRACTIONS:
         k = int(round(frac * (len(times) - 1)))
+        key_times.append(float(times[k]))
         _set_frame(scene, float(frames[k]))
         caption.data.body = f"{title}   t = {times[k]:.2f} s"
         path = stills_dir / f"key_{k:03d}.png"
         _render_still(scene, path)
         key.append(path)
     caption.data.body = title
-    contact_sheet(key, folder / "contact_sheet.png")
+    contact_sheet(key, folder / "contact_sheet.png",
+                  footer=lambda width: render_footer(result, key_times, width, stills_dir / "plots.png"))
     out["stills"], out["contact_sheet"] = [str(p) for p in key], str(folder / "contact_sheet.png")
     log(f"  rendered {len(key)} key frames and the contact sheet")
     if mode == "animation":
@@ -426,7 +478,7 @@ def _runs(task_paths: list[str], bodies: list[Body] | None) -> list[tuple[Path, 
 
 def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", engine: str = "workbench",
               resolution: tuple[int, int] = (960, 720), save_blend: bool = False, log=print,
-              bodies: list[Body] | None = None) -> int:
+              bodies: list[Body] | None = None, view: str = "three-quarter") -> int:
     """Predict, key and render each task (for each body: `bodies`, else the task's own); returns 0 if all
     succeeded, else 1. Writes OUT/summary.csv, a row per task and body."""
     out = Path(out_dir).resolve()
@@ -475,7 +527,8 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
                 markers = [t.object.matrix_world.translation for t in ob.santos.targets if t.object]
                 if arrow is not None:
                     markers.append(_grip_world(ob) + 0.3 * Vector(ob.santos.force).normalized())
-                frame_camera(scene, ob, np.asarray(result["times"]), markers)
+                add_floor(ob)
+                frame_camera(scene, ob, np.asarray(result["times"]), markers, view)
                 who = f" ({body.name})" if body is not None else ""
                 caption = add_legend(scene, f"{name}{who}: total metabolic energy {energy:.1f} J")
                 render_outputs(scene, ob, result, folder, render, caption, log)
@@ -533,7 +586,7 @@ def main(argv: list[str]) -> int:
         print(f"santos: {e}", file=sys.stderr)
         return 2
     return run_batch(args.tasks, args.out, args.render, args.engine, tuple(args.resolution), args.blend,
-                     log=lambda s: print(s, flush=True), bodies=bodies)
+                     log=lambda s: print(s, flush=True), bodies=bodies, view=args.view)
 
 
 def run_from_sys_argv() -> None:

@@ -12,10 +12,13 @@ All positions are in the root frame at q = 0 (m; docs/frames.md). The fit:
    takes the arm from MakeHuman's A-pose to the rig's hanging arm, thumb forward. The left arm swings down about
    its shoulder to hang beside the body.
 3. The transforms are blended per vertex by the Santos weights with dual quaternions (no collapse at the
-   shoulder and elbow); the stretch along each bone is blended linearly.
+   shoulder and elbow), smoothed further over the mesh around the right shoulder (so that taking the arm down
+   from the A-pose folds no face in the armpit); the stretch along each bone is blended linearly.
 Weights: the right arm's regions go to their Santos bones by MakeHuman's own weights; the trunk, neck and head
 go to the four trunk bones by height, blended over BLEND m around each spine joint; the left arm rides on the
-upper thorax; the legs and everything below the waist joint (less BLEND) are static.
+upper thorax; the legs and everything below the waist joint (less BLEND) are static. Then they are smoothed
+over the mesh (smoothed_weights) around the right shoulder and across the waist, where the skin folds most.
+Each face shows the segment its vertices' weights favour before that smoothing (BodyMesh.face_bones).
 """
 from __future__ import annotations
 
@@ -27,11 +30,16 @@ import numpy as np
 
 from .rigmap import RigMap
 
-__all__ = ["BodyMesh", "BodyMeshError", "DATA", "body_mesh", "mesh_data", "weight_level", "STATIC"]
+__all__ = ["BodyMesh", "BodyMeshError", "DATA", "body_mesh", "mesh_data", "weight_level", "floor_height", "STATIC"]
 
 DATA = Path(__file__).resolve().parent / "data" / "body_mesh.npz"
 BLEND = 0.03            # m: half-width of the weight blend around each spine joint and the waist
 STATIC = "static"       # the weight column of vertices that never move (pelvis, legs)
+SMOOTH_SHOULDER = 0.20  # m: the weights are smoothed within this distance of the right shoulder joint,
+SMOOTH_WAIST = 0.08     # m: and within this height of the waist joint,
+SMOOTH_ITERATIONS = 40   # this many times (smoothed_weights)
+FIT_SHOULDER = 0.15     # m, and
+FIT_ITERATIONS = 40     # times: the smoothing of the weights that blend the fit around the right shoulder
 TRUNK = ("lumbar", "lower_thorax", "middle_thorax", "upper_thorax")     # segment names, root upward
 ARM = {"r_clavicle": "right_shoulder_girdle", "r_upper_arm": "right_upper_arm", "r_forearm": "right_forearm",
        "r_hand": "right_hand"}                                          # region -> segment
@@ -48,10 +56,7 @@ class BodyMesh:
     face_vertices: np.ndarray   # (sum of face_sizes,) vertex indices, face after face
     bones: tuple[str, ...]      # weight columns: the rig's bone names, then STATIC
     weights: np.ndarray         # (V, len(bones)), rows sum to 1
-
-    def dominant(self) -> np.ndarray:
-        """(V,) the index into `bones` of each vertex's largest weight."""
-        return self.weights.argmax(axis=1)
+    face_bones: np.ndarray      # (F,) per face, the column of `bones` whose segment it shows (its heat colour)
 
 
 @lru_cache(maxsize=2)
@@ -71,6 +76,14 @@ def weight_level(stature: float, mass: float) -> float:
     if bmi >= 22.5:
         return float(0.5 + 0.5 * np.clip((bmi - 22.5) / 9.5, 0.0, 1.0))
     return float(0.5 - 0.5 * np.clip((22.5 - bmi) / 5.5, 0.0, 1.0))
+
+
+def floor_height(rm: RigMap) -> float:
+    """The height (m, root frame y) of the floor the rig's body stands on: its stature below the head's top."""
+    head = next((s for s in rm.segments if s.name == "head_neck"), None)
+    if head is None:
+        raise BodyMeshError("the rig has no segment head_neck: the body mesh needs the Santos segments")
+    return float(head.distal[1] - rm.stature)
 
 
 def _blend_templates(d: dict, sex: str, level: float) -> tuple[np.ndarray, np.ndarray]:
@@ -164,6 +177,35 @@ def _blend(V: np.ndarray, W: np.ndarray, fits: list[_Fit]) -> np.ndarray:
     return rotated + trans
 
 
+def _face_columns(W: np.ndarray, face_sizes: np.ndarray, face_vertices: np.ndarray) -> np.ndarray:
+    """(F,) per face, the weight column largest summed over its vertices: the segment the face shows. Taken from
+    the weights before smoothing, so that every segment (the clavicle's shoulder cap too) keeps its own faces."""
+    face_of = np.repeat(np.arange(len(face_sizes)), face_sizes)
+    sums = np.zeros((len(face_sizes), W.shape[1]))
+    np.add.at(sums, face_of, W[face_vertices])
+    return sums.argmax(axis=1)
+
+
+def smoothed_weights(W: np.ndarray, face_sizes: np.ndarray, face_vertices: np.ndarray, movable: np.ndarray,
+                     iterations: int = SMOOTH_ITERATIONS, rate: float = 0.5) -> np.ndarray:
+    """W with the rows of `movable` vertices relaxed toward their mesh neighbours' mean `iterations` times (the
+    other rows held), rows summing to 1."""
+    starts = np.r_[0, np.cumsum(face_sizes)[:-1]]
+    nxt = face_vertices.copy()
+    for a, k in zip(starts, face_sizes):                # each face's edges: vertex -> the next one round it
+        nxt[a:a + k] = np.roll(face_vertices[a:a + k], -1)
+    i, j = np.r_[face_vertices, nxt], np.r_[nxt, face_vertices]
+    degree = np.bincount(i, minlength=len(W)).astype(float)
+    W = W.copy()
+    rows = np.flatnonzero(movable & (degree > 0))
+    for _ in range(iterations):
+        mean = np.zeros_like(W)
+        np.add.at(mean, i, W[j])
+        mean /= np.maximum(degree, 1.0)[:, None]
+        W[rows] = (1 - rate) * W[rows] + rate * mean[rows]
+    return W / W.sum(axis=1, keepdims=True)
+
+
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3 - 2 * x)
@@ -188,7 +230,7 @@ def body_mesh(rm: RigMap, data: dict | None = None) -> BodyMesh:
     root = seg["lumbar"].proximal
     neck = seg["head_neck"].proximal
     head_top = seg["head_neck"].distal
-    floor_y = head_top[1] - stature
+    floor_y = floor_height(rm)
     bone_of = {s: seg[s].bone for s in (*TRUNK, *ARM.values())}
     bones = tuple(b.name for b in rm.bones) + (STATIC,)
     col = {b: i for i, b in enumerate(bones)}
@@ -210,6 +252,13 @@ def body_mesh(rm: RigMap, data: dict | None = None) -> BodyMesh:
     for region, s in ARM.items():
         W[:, col[bone_of[s]]] += R[:, rid[region]]
     W /= W.sum(axis=1, keepdims=True)
+    face_bones = _face_columns(W, d["face_sizes"].astype(int), d["face_vertices"].astype(int))
+    # smoother weights where the skin folds most: around the right shoulder and across the waist (the static
+    # vertices stay fully static, so they hold the waist's blend in place)
+    near = (np.linalg.norm(V - lm["shoulder"], axis=1) < SMOOTH_SHOULDER) | \
+        ((np.abs(V[:, 1]) < SMOOTH_WAIST) & (R[:, rid["rest"]] > 0.5))          # (not the hands beside it)
+    W = smoothed_weights(W, d["face_sizes"].astype(int), d["face_vertices"].astype(int),
+                         near & (W[:, col[STATIC]] < 1.0 - 1e-9))
 
     # ---- fits per weight column ----
     # above the neck, MakeHuman's head is stretched first so that the trunk's stretch puts its top on the rig's
@@ -233,9 +282,13 @@ def body_mesh(rm: RigMap, data: dict | None = None) -> BodyMesh:
     l_sh, l_el = lm["l_shoulder"], lm["l_elbow"]
     swing = _rotation_between(_unit(l_el - l_sh), _unit(np.array([0.0, -1.0, -0.08])))
     column_fits = [fits[b] for b in bones]
-    Vf = _blend(V, W, column_fits)
+    # the fit takes the arm down from MakeHuman's A-pose: blended over a wider armpit, so that it does not fold
+    W_fit = smoothed_weights(W, d["face_sizes"].astype(int), d["face_vertices"].astype(int),
+                             (np.linalg.norm(V - lm["shoulder"], axis=1) < FIT_SHOULDER) & (W[:, col[STATIC]] < 1e-9),
+                             FIT_ITERATIONS)
+    Vf = _blend(V, W_fit, column_fits)
     limb = R[:, rid["l_arm"]]
     if limb.any():
-        swung = _blend((V - l_sh) @ swing.T + l_sh, W, column_fits)
+        swung = _blend((V - l_sh) @ swing.T + l_sh, W_fit, column_fits)
         Vf = Vf + limb[:, None] * (swung - Vf)
-    return BodyMesh(Vf, d["face_sizes"].astype(int), d["face_vertices"].astype(int), bones, W)
+    return BodyMesh(Vf, d["face_sizes"].astype(int), d["face_vertices"].astype(int), bones, W, face_bones)

@@ -273,16 +273,6 @@ def _capsules(ob: bpy.types.Object, rm: RigMap, where: bpy.types.Collection) -> 
         seg[heat_prop(s.bone)] = 0.0
 
 
-def face_bones(bm) -> np.ndarray:
-    """(F,) per face of a bodymesh.BodyMesh, the column of bm.bones that most of its vertices mainly follow."""
-    main = bm.dominant()
-    sizes, flat = bm.face_sizes, bm.face_vertices
-    face_of = np.repeat(np.arange(len(sizes)), sizes)
-    counts = np.zeros((len(sizes), len(bm.bones)), int)
-    np.add.at(counts, (face_of, main[flat]), 1)
-    return counts.argmax(axis=1)
-
-
 def _human(ob: bpy.types.Object, bm, where: bpy.types.Collection) -> None:
     """The skinned human body (a bodymesh.BodyMesh) as one mesh parented to the armature: a vertex group per bone,
     a material slot per bone (its heat material; the static faces plain skin)."""
@@ -296,7 +286,7 @@ def _human(ob: bpy.types.Object, bm, where: bpy.types.Collection) -> None:
     for col, bone in enumerate(bm.bones):
         me.materials.append(skin_material() if bone == STATIC else bone_material(ob, bone))
         slot[col] = len(me.materials) - 1
-    me.polygons.foreach_set("material_index", [slot[c] for c in face_bones(bm).tolist()])
+    me.polygons.foreach_set("material_index", [slot[c] for c in bm.face_bones.tolist()])
     me.polygons.foreach_set("use_smooth", [True] * len(me.polygons))
     body = bpy.data.objects.new(f"{ob.name} body", me)
     where.objects.link(body)

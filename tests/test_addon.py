@@ -640,6 +640,88 @@ def _pose_matches_fk(ob, santos, body_model, rng_seed: int = 4) -> float:
     return max(worst, (grip - world(ob, santos, end_effector_position(body_model, q))).length)
 
 
+def _face_normals(X: np.ndarray, faces: list[np.ndarray]) -> np.ndarray:
+    """Newell normals (area-weighted, unnormalised) of the faces (index arrays) of vertex positions X."""
+    out = np.zeros((len(faces), 3))
+    for k in {len(f) for f in faces}:
+        rows = [i for i, f in enumerate(faces) if len(f) == k]
+        P = X[np.array([faces[i] for i in rows])]                     # (faces, k, 3)
+        out[rows] = np.cross(P, np.roll(P, -1, axis=1)).sum(axis=1)
+    return out
+
+
+def test_skinning_holds_in_poses_at_80_percent_of_every_dof(santos, scene, model):
+    """Each DOF alone at 80 % of its range, from either end (so the shoulder flexes to 132 deg, the elbow to 120
+    deg): the static pelvis and legs do not move; every segment's own skin (weight >= 0.99 on its bone), more
+    than 4 cm along the bone from its joints, follows the segment's rigid motion within 3 mm; and no face within
+    12 cm of the shoulder or the elbow joint turns inside out (against the rotation its vertices' weights
+    blend). (Farther out, 13-15 cm down the front of the upper arm, three faces still fold at 132 deg of
+    shoulder flexion: docs/addon.md.)"""
+    ob = add_santos(santos)
+    body = next(c for c in ob.children if "santos_segment" in c)
+    body.modifiers["Subdivision"].show_viewport = False            # the skinned cage itself
+    rm = addon(santos, "keying").rigmap_of(ob)
+    bones = [b.name for b in rm.bones]
+    names = [vg.name for vg in body.vertex_groups]
+
+    def coords() -> np.ndarray:
+        bpy.context.view_layer.update()
+        me = body.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+        c = np.empty(3 * len(me.vertices))
+        me.vertices.foreach_get("co", c)
+        return c.reshape(-1, 3)
+
+    rest = coords()
+    W = np.zeros((len(rest), len(names)))
+    for v in body.data.vertices:
+        for g in v.groups:
+            W[v.index, g.group] = g.weight
+    static = W[:, names.index("santos_static")] > 1 - 1e-6
+    rest_of = {b: np.array(ob.data.bones[b].matrix_local) for b in bones}
+    core = {}
+    for b in bones:                                   # each segment's own skin, away from its joints
+        head, axis, length = rest_of[b][:3, 3], rest_of[b][:3, 1], ob.data.bones[b].length
+        s = (rest - head) @ axis
+        core[b] = (W[:, names.index(b)] >= 0.99) & (s > 0.04) & ((s < length - 0.04) if b != rm.grip_bone else True)
+    assert static.sum() > 500 and sum(core[b].sum() > 5 for b in bones) >= 5
+    faces = [np.array(p.vertices) for p in body.data.polygons]
+    n_rest = _face_normals(rest, faces)
+    face_w = np.array([W[f].mean(axis=0) for f in faces])
+    centres = np.array([rest[f].mean(axis=0) for f in faces])
+    near = {j: np.linalg.norm(centres - rest_of[b][:3, 3], axis=1) < 0.12
+            for j, b in (("shoulder", "upper_arm"), ("elbow", "forearm"))}
+    cols = [names.index(b) for b in bones]
+    worst_static, worst_rigid, folds = 0.0, {}, {}
+    for c in rm.channels:
+        lo, hi = model.lower[c.index], model.upper[c.index]
+        for q in (hi - 0.8 * (hi - lo), lo + 0.8 * (hi - lo)):
+            for pb in ob.pose.bones:
+                pb.rotation_euler = (0.0, 0.0, 0.0)
+            e = [0.0, 0.0, 0.0]
+            e[c.axis] = c.sign * q
+            ob.pose.bones[c.bone].rotation_euler = e
+            X = coords()
+            worst_static = max(worst_static, float(np.abs(X[static] - rest[static]).max()))
+            motion = {b: np.array(ob.pose.bones[b].matrix) @ np.linalg.inv(rest_of[b]) for b in bones}
+            for b in bones:
+                if core[b].any():
+                    M = motion[b]
+                    err = np.linalg.norm(X[core[b]] - (rest[core[b]] @ M[:3, :3].T + M[:3, 3]), axis=1).max()
+                    worst_rigid[b] = max(worst_rigid.get(b, 0.0), float(err))
+            # the rotation each face's weights blend (static: none), against the face's own turn
+            A = np.einsum("fk,kij->fij", face_w[:, cols], np.array([motion[b][:3, :3] for b in bones]))
+            A += face_w[:, names.index("santos_static")][:, None, None] * np.eye(3)
+            U, _, Vt = np.linalg.svd(A)
+            expected = np.einsum("fij,fj->fi", U @ Vt, n_rest)
+            flipped = np.einsum("fi,fi->f", _face_normals(X, faces), expected) < 0
+            for j, region in near.items():
+                if (flipped & region).any():
+                    folds[(j, c.joint, round(math.degrees(q)))] = int((flipped & region).sum())
+    assert worst_static == 0.0, f"static vertices moved by up to {worst_static:.2e} m"
+    assert max(worst_rigid.values()) < 3e-3, {b: f"{1000 * v:.2f} mm" for b, v in worst_rigid.items()}
+    assert not folds, folds                          # (joint, DOF, deg) -> faces turned inside out within 12 cm
+
+
 def test_a_5th_percentile_woman_rig_matches_the_solvers_body(santos, scene):
     from solver.bodies import body_model
     bpy.context.scene.cursor.location = (0.2, 0.1, 0.0)
