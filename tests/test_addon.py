@@ -593,6 +593,17 @@ def test_batch_predicts_renders_and_reports_each_task(santos, tmp_path, capsys):
     px = np.empty(sheet.size[0] * sheet.size[1] * 4, np.float32)
     sheet.pixels.foreach_get(px)
     assert sheet.size[0] > 3 * 320 and px.reshape(-1, 4)[:, :3].std() > 0.05          # tiled and not blank
+    plots = addon(santos, "sheetplots")
+    assert sheet.size[1] == 2 * (240 + 8) + 8 + plots.FOOTER_HEIGHT                     # two rows of tiles, the plots
+    footer = px.reshape(sheet.size[1], sheet.size[0], 4)[:plots.FOOTER_HEIGHT, :, :3]  # (rows run bottom up)
+    assert (footer.min(axis=2) < 0.3).mean() > 0.002 and footer.std() > 0.05          # curves, axes and text drawn
+    result = json.loads((folder / "result.json").read_text())
+    rows = dict((label, value) for label, value, _ in plots.summary_rows(result))
+    erg = result["ergonomics"]
+    assert rows["Total metabolic energy"] == f"{result['metabolic']['total_J']:.1f} J"
+    assert rows["RULA maximum"].startswith(f"{erg['rula']['max']} (action level {erg['rula']['max_action_level']})")
+    assert rows["L5/S1 compression peak"].startswith(f"{erg['l5s1']['peak_N']:.0f} N")
+    assert list(plots.nice_ticks(0.0, 7.3)) == [0.0, 2.0, 4.0, 6.0, 8.0]
     rows = list(csv.DictReader((out / "summary.csv").open()))
     assert [(r["task"], r["status"]) for r in rows] == [("lever_pull_10N", "ok"), ("too_low", "failed")]
     assert "out of reach by" in rows[1]["reason"] and float(rows[0]["energy_J"]) > 0
