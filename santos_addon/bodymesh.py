@@ -40,6 +40,9 @@ SMOOTH_WAIST = 0.08     # m: and within this height of the waist joint,
 SMOOTH_ITERATIONS = 40   # this many times (smoothed_weights)
 FIT_SHOULDER = 0.15     # m, and
 FIT_ITERATIONS = 40     # times: the smoothing of the weights that blend the fit around the right shoulder
+# the grip: flexion (rad) of each finger's three joints, base to tip, toward the grip point (finger 1 the thumb)
+GRIP_FLEXION = {1: (0.35, 0.55, 0.45), 2: (1.05, 1.35, 0.75), 3: (1.05, 1.40, 0.75), 4: (1.05, 1.40, 0.75),
+                5: (1.05, 1.35, 0.70)}
 TRUNK = ("lumbar", "lower_thorax", "middle_thorax", "upper_thorax")     # segment names, root upward
 ARM = {"r_clavicle": "right_shoulder_girdle", "r_upper_arm": "right_upper_arm", "r_forearm": "right_forearm",
        "r_hand": "right_hand"}                                          # region -> segment
@@ -206,6 +209,36 @@ def smoothed_weights(W: np.ndarray, face_sizes: np.ndarray, face_vertices: np.nd
     return W / W.sum(axis=1, keepdims=True)
 
 
+def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """The rotation by `angle` (rad) about unit `axis` (Rodrigues)."""
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def close_hand(V: np.ndarray, lm: dict[str, np.ndarray], finger_weights: np.ndarray, grip: np.ndarray,
+               flexion: dict[int, tuple[float, float, float]] = GRIP_FLEXION) -> np.ndarray:
+    """V (template frame, m) with the right hand's fingers closed about `grip` (the same frame): each finger's
+    chain of three bones (MakeHuman's finger joints lm["r_finger<k>_<j>"], j = 1..4) turns at each joint by
+    flexion[k] about the axis across the finger that takes it toward the grip point; vertices follow by
+    MakeHuman's finger weights (linear blend; columns finger<k>-<j> in FINGER order)."""
+    out = V.copy()
+    for k, angles in flexion.items():
+        J = [lm[f"r_finger{k}_{j}"] for j in range(1, 5)]
+        axis = np.cross(J[1] - J[0], grip - J[0])
+        if np.linalg.norm(axis) < 1e-12:
+            continue
+        axis = axis / np.linalg.norm(axis)
+        R_acc, t_acc = np.eye(3), np.zeros(3)          # the chain's transform so far: x -> R_acc x + t_acc
+        for j in range(3):
+            Rj = _axis_rotation(axis, angles[j])
+            # rotate about joint j (its rest position), after the proximal joints' motion
+            R_acc, t_acc = R_acc @ Rj, R_acc @ (J[j] - Rj @ J[j]) + t_acc
+            w = finger_weights[:, 3 * (k - 1) + j]
+            moved = V @ R_acc.T + t_acc
+            out += w[:, None] * (moved - V)
+    return out
+
+
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3 - 2 * x)
@@ -217,6 +250,9 @@ def body_mesh(rm: RigMap, data: dict | None = None) -> BodyMesh:
     names = [str(n) for n in d["landmark_names"]]
     regions = [str(r) for r in d["region_names"]]
     seg = {s.name: s for s in rm.segments}
+    if "finger_weights" not in d:
+        raise BodyMeshError("the body mesh data predates the grip (no finger weights): run "
+                            "`python tools/build_body_mesh.py`")
     missing = [s for s in (*TRUNK, *ARM.values(), "head_neck") if s not in seg]
     if missing:
         raise BodyMeshError(f"the rig has no segment {', '.join(missing)}: the body mesh needs the Santos segments")
@@ -282,6 +318,10 @@ def body_mesh(rm: RigMap, data: dict | None = None) -> BodyMesh:
     l_sh, l_el = lm["l_shoulder"], lm["l_elbow"]
     swing = _rotation_between(_unit(l_el - l_sh), _unit(np.array([0.0, -1.0, -0.08])))
     column_fits = [fits[b] for b in bones]
+    # the right hand closes about the grip point (the rig's, brought back through the hand's fit: no stretch)
+    hand_fit = fits[bone_of["right_hand"]]
+    grip = hand_fit.o0 + hand_fit.R.T @ (rm.grip_rest - hand_fit.o1)
+    V = close_hand(V, lm, d["finger_weights"].astype(float), grip)
     # the fit takes the arm down from MakeHuman's A-pose: blended over a wider armpit, so that it does not fold
     W_fit = smoothed_weights(W, d["face_sizes"].astype(int), d["face_vertices"].astype(int),
                              (np.linalg.norm(V - lm["shoulder"], axis=1) < FIT_SHOULDER) & (W[:, col[STATIC]] < 1e-9),

@@ -35,6 +35,10 @@ def test_the_data_is_reproducible_and_states_its_cc0_origin(data):
     n = data["templates"].shape[2]
     assert 2000 < n < 6000 and data["face_vertices"].max() < n                    # a few thousand vertices
     assert np.allclose(data["regions"].sum(axis=1), 1.0, atol=1e-5)
+    # the right hand's 15 finger bones, a share of the weight each, all on the right hand's vertices
+    assert data["finger_weights"].shape == (n, 15) and (data["finger_weights"] >= 0).all()
+    hand = data["regions"][:, list(data["region_names"]).index("r_hand")]
+    assert (data["finger_weights"].sum(axis=1) <= hand + 1e-5).all() and (data["finger_weights"].sum(axis=0) > 1).all()
 
 
 def test_a_missing_data_file_is_named(tmp_path):
@@ -62,8 +66,14 @@ def test_each_body_stands_on_its_floor_at_its_stature_with_its_joints_inside(dat
         c = seg[s].proximal
         near = m.vertices[np.linalg.norm(m.vertices - c, axis=1) < 0.06]
         assert len(near) >= 10 and np.linalg.norm(near.mean(axis=0) - c) < 0.02
-    # the grip lies within the hand
-    assert np.linalg.norm(m.vertices - rm.grip_rest, axis=1).min() < 0.03
+    # the hand is closed about the grip point: every finger wraps it within 2.5 cm (the thumb 3.5 cm), none
+    # reaches into it (a handle of at least 1 cm stays free), and the palm is within 3 cm
+    F = data["finger_weights"].astype(float)
+    for k in range(1, 6):
+        dist = np.linalg.norm(m.vertices[F[:, 3 * (k - 1):3 * k].sum(axis=1) > 0.5] - rm.grip_rest, axis=1)
+        assert 0.005 < dist.min() < (0.035 if k == 1 else 0.025), (k, dist.min())
+    palm = (F.sum(axis=1) < 0.05) & (m.weights[:, m.bones.index("hand")] > 0.9)
+    assert 0.005 < np.linalg.norm(m.vertices[palm] - rm.grip_rest, axis=1).min() < 0.03
 
 
 def test_heavier_bodies_get_the_heavier_shape():

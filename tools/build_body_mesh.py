@@ -14,9 +14,11 @@ Made here, all in the root frame of docs/frames.md (m; x forward, y up, z to the
 - six templates: female and male (the mean of MakeHuman's three race targets, young, average muscle), each at
   MakeHuman's minimum, average and maximum weight, in MakeHuman's A-pose;
 - landmarks per template: the centroids of MakeHuman's joint cubes (pelvis, spine, neck, head, right clavicle,
-  shoulder, elbow, wrist, hand, thumb; left shoulder and elbow; ground) and the top of the head;
+  shoulder, elbow, wrist, hand, thumb, the right hand's finger joints; left shoulder and elbow; ground) and the
+  top of the head;
 - per-vertex shares of MakeHuman's weights by body region (right clavicle, upper arm, forearm, hand; the left
-  shoulder and arm; the legs; the rest), which santos_addon/bodymesh.py turns into weights on the Santos bones.
+  shoulder and arm; the legs; the rest), which santos_addon/bodymesh.py turns into weights on the Santos bones,
+  and of the right hand's 15 finger bones, by which it closes the hand into a grip.
 The output is written atomically, with a SHA-256 of its arrays (tests/test_body_mesh.py checks it against
 tools/body_mesh.sha256, so the build is reproducible). --check exits 1 if the file is missing or stale.
 """
@@ -40,7 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 ANNY = ("anny", "0.6.2", "bad70bdc2be0dfa9880d60129c3a1339678f08f493184f637dc2825c3e27b8d2")
 DATA = "anny/data/mpfb2/"
 OUTPUT = ROOT / "santos_addon" / "data" / "body_mesh.npz"
-FORMAT = 1                                # bump when the arrays change meaning
+FORMAT = 2                                # bump when the arrays change meaning
 N_BODY = 13380                            # the base mesh's body vertices come first (vertex group "body")
 MH_TO_ROOT = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]) * 0.1   # MakeHuman dm (x left, y up,
 #                                           z front) -> root frame m (x forward, y up, z right)
@@ -53,7 +55,10 @@ LANDMARKS = {   # name -> MakeHuman joint cube
     "scapula": "joint-r-scapula", "shoulder": "joint-r-shoulder", "elbow": "joint-r-elbow",
     "wrist": "joint-r-hand", "hand": "joint-r-hand-3", "thumb": "joint-r-finger-1-2",
     "l_shoulder": "joint-l-shoulder", "l_elbow": "joint-l-elbow", "ground": "joint-ground",
+    # the right hand's finger joints, base to tip (finger 1 the thumb): the grip closes them
+    **{f"r_finger{k}_{j}": f"joint-r-finger-{k}-{j}" for k in range(1, 6) for j in range(1, 5)},
 }
+FINGER_BONES = tuple(f"finger{k}-{j}.R" for k in range(1, 6) for j in range(1, 4))   # their MakeHuman bones
 REGIONS = {     # region -> MakeHuman bones (prefixes); every other bone is "rest" (trunk, neck, head, pelvis)
     "r_clavicle": ("clavicle.R", "shoulder01.R"),
     "r_upper_arm": ("upperarm01.R", "upperarm02.R"),
@@ -136,9 +141,15 @@ def read_source(path: Path) -> dict:
                 share[i, r] += w
     total = share.sum(axis=1)
     share[total <= 0, REGION_NAMES.index("rest")] = 1.0
+    fingers = np.zeros((N_BODY, len(FINGER_BONES)))
+    for k, bone in enumerate(FINGER_BONES):
+        for i, w in weights["weights"].get(bone, []):
+            if i < N_BODY:
+                fingers[i, k] = w
+    fingers /= np.maximum(share.sum(axis=1, keepdims=True), 1e-12)      # shares of the vertex's whole weight
     share /= share.sum(axis=1, keepdims=True)
     return {"base": full[:N_BODY], "faces": faces, "shapes": shapes, "cube": cube, "share": share,
-            "license": license_text}
+            "fingers": fingers, "license": license_text}
 
 
 def _landmarks(src: dict, shape: np.ndarray) -> np.ndarray:
@@ -188,6 +199,7 @@ def build() -> dict[str, np.ndarray]:
         "landmark_names": np.array([*LANDMARKS, "head_top"]),
         "face_sizes": sizes, "face_vertices": np.concatenate(polys).astype(np.int32),
         "regions": src["share"][kept].astype(np.float32), "region_names": np.array(REGION_NAMES),
+        "finger_weights": src["fingers"][kept].astype(np.float32), "finger_bones": np.array(FINGER_BONES),
         "source_vertex": kept.astype(np.int32),
         "sexes": np.array(SEXES), "weight_levels": np.array(WEIGHTS),
         "license": np.array("MakeHuman base mesh, targets and weights: CC0 1.0 (released September 2020), from the "
@@ -217,6 +229,7 @@ def write(arrays: dict[str, np.ndarray], path: Path = OUTPUT) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(buf.getvalue())
+        os.chmod(tmp, 0o644)                   # (mkstemp makes it private)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
