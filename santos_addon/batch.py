@@ -39,7 +39,7 @@ from .build import build_rig
 from .colormap import heat_rgb, srgb_to_linear
 from .bodymesh import floor_height
 from .keying import apply_result, frames_for, rigmap_of
-from .rigmap import to_blender
+from .rigmap import load_rigmap, to_blender
 from .sheetplots import render_footer
 
 __all__ = ["main", "run_from_sys_argv", "run_batch", "parser"]
@@ -66,6 +66,8 @@ def parser() -> argparse.ArgumentParser:
                     help="three-quarter: perspective from the front right (default); side: orthographic from the "
                          "right side")
     ap.add_argument("--blend", action="store_true", help="also save each task's scene as a .blend")
+    ap.add_argument("--compare", action="store_true",
+                    help="with several bodies: also DIR/<task>/bodies.png, the bodies side by side doing the task")
     ap.add_argument("--bodies", help="predict every task for each of these bodies, e.g. female-5,male-50,male-95 "
                                      "(default: the task's own body or bodies, else the Santos rig)")
     return ap
@@ -125,6 +127,7 @@ def setup_task_scene(task: Task, result: dict, rig_path: Path | None = None) -> 
     and hand load in the panel and as visible markers. The loads come from the result, as the solver bound them
     (solver/bind.py): the hand's, in world axes, fill the panel."""
     ob = build_rig(bpy.context, rig_path, name="Santos")
+    bpy.context.view_layer.update()                      # its matrix_world, for the markers
     st = ob.santos
     st.task_name = task.name
     st.duration, st.time_step = task.duration, task.time_step
@@ -197,13 +200,16 @@ def add_floor(ob: bpy.types.Object, radius: float = 0.9) -> bpy.types.Object:
     return _mesh_object("floor", verts, [tuple(range(64))], _flat_material("Santos floor", FLOOR), FLOOR)
 
 
-def frame_camera(scene: bpy.types.Scene, ob: bpy.types.Object, times: np.ndarray, extra: list[Vector],
-                 view: str = "three-quarter") -> None:
+def frame_camera(scene: bpy.types.Scene, ob: bpy.types.Object | list[bpy.types.Object], times: np.ndarray,
+                 extra: list[Vector], view: str = "three-quarter") -> bpy.types.Object:
     """A camera that frames the body over the whole motion and the `extra` points (world), leaving the bottom
     15 % of the picture to the legend and the top 10 % to the caption: 'three-quarter', a perspective view
-    from the front right, a little above; or 'side', orthographic from the right side, a little ahead."""
+    from the front right, a little above; or 'side', orthographic from the right side, a little ahead. `ob` may
+    be several rigs (side by side), seen along the first one's axes. Returns the camera."""
+    rigs = ob if isinstance(ob, list) else [ob]
+    ob = rigs[0]
     pts = list(extra)
-    meshes = [c for c in ob.children if "santos_segment" in c]
+    meshes = [c for r in rigs for c in r.children if "santos_segment" in c]
     for f in frames_for(scene, times[:: max(1, len(times) // 6)]):
         _set_frame(scene, float(f))
         dg = bpy.context.evaluated_depsgraph_get()
@@ -244,6 +250,7 @@ def frame_camera(scene: bpy.types.Scene, ob: bpy.types.Object, times: np.ndarray
     cam.location = Vector(centre.tolist()) + distance * toward
     cam.rotation_euler = (-toward).to_track_quat('-Z', 'Y').to_euler()
     scene.camera = cam
+    return cam
 
 
 def add_legend(scene: bpy.types.Scene, title: str) -> bpy.types.Object:
@@ -266,6 +273,7 @@ def add_legend(scene: bpy.types.Scene, title: str) -> bpy.types.Object:
         sq = _mesh_object(f"legend {i:02d}", verts, [(0, 1, 2, 3)], _flat_material(f"Santos legend {i:02d}", colour),
                           colour)
         sq.parent = cam
+        sq.display.show_shadows = False              # (Workbench would cast its shadow into the scene)
     texts = []
     for body, x, y, size in (("0 %", x0, y0 - 0.035 * height, 0.025), ("100 % of the joint's torque limit",
                              x0 + 0.7 * width, y0 - 0.035 * height, 0.025), (title, -0.47 * width, height / 2 - 0.07 * height
@@ -276,6 +284,7 @@ def add_legend(scene: bpy.types.Scene, title: str) -> bpy.types.Object:
         t = bpy.data.objects.new("legend text", cu)
         scene.collection.objects.link(t)
         t.parent = cam
+        t.display.show_shadows = False
         t.location = (x, y, -1.0)
         t.color = (0.05, 0.05, 0.05, 1.0)
         cu.materials.append(_flat_material("Santos text", (0.05, 0.05, 0.05, 1.0)))
@@ -300,7 +309,7 @@ def configure_render(scene: bpy.types.Scene, engine: str, resolution: tuple[int,
         sh.show_shadows, sh.shadow_intensity = True, 0.35
         sh.show_cavity, sh.cavity_type = True, 'WORLD'
         sh.show_object_outline, sh.object_outline_color = True, (0.25, 0.25, 0.25)
-        scene.display.light_direction = (-0.35, -0.45, 0.82)
+        scene.display.light_direction = (-0.3, 0.4, 0.87)        # from the front right, above: shadows behind
         scene.display.shadow_focus = 0.6
     else:
         world.use_nodes = True
@@ -422,6 +431,38 @@ def render_outputs(scene: bpy.types.Scene, ob: bpy.types.Object, result: dict, f
     return out
 
 
+def compare_bodies(task: Task, runs: list[tuple[Body, dict, Path]], path: Path, engine: str = "workbench",
+                   resolution: tuple[int, int] = (960, 720), view: str = "three-quarter", fraction: float = 0.5) -> Path:
+    """One picture of the same task done by several bodies (body, its result, its rig file), side by side on
+    one floor, left to right in the picture in the given order, each with its own targets and heat map, at
+    `fraction` of the motion, under one camera (so their sizes compare): PNG `path`."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    toward = Vector(VIEWS[view]).normalized()
+    step = 0.85 * (-toward).cross(Vector((0.0, 0.0, 1.0))).normalized()    # the picture's left to right
+    rigs = []
+    for i, (body, result, rig_path) in enumerate(runs):
+        rm = load_rigmap(rig_path)
+        scene.cursor.location = i * step + Vector((0.0, 0.0, -floor_height(rm)))   # every body's feet at z = 0
+        ob = setup_task_scene(task, result, rig_path)
+        apply_result(ob, result, scene)
+        rigs.append(ob)
+    centre = (len(runs) - 1) / 2 * step
+    floor = add_floor(rigs[0], radius=0.55 + 0.45 * (len(runs) - 1))
+    floor.location = (centre.x, centre.y, 0.0)               # (its disc was made about the first body)
+    configure_render(scene, engine, resolution)
+    times = np.asarray(runs[0][1]["times"])
+    markers = [t.object.matrix_world.translation for ob in rigs for t in ob.santos.targets if t.object]
+    frame_camera(scene, rigs, times, markers, view)
+    k = int(round(fraction * (len(times) - 1)))
+    who = "   ".join(f"{b.name}: {b.stature:.2f} m, {b.mass:.0f} kg, {r['metabolic']['total_J']:.0f} J"
+                     for b, r, _ in runs)
+    add_legend(scene, f"{task.name}, t = {times[k]:.2f} s\n{who}")
+    _set_frame(scene, float(frames_for(scene, times)[k]))
+    _render_still(scene, path)
+    return path
+
+
 # ---------------------------------------------------------------------------------------------------------
 # The batch
 # ---------------------------------------------------------------------------------------------------------
@@ -478,14 +519,16 @@ def _runs(task_paths: list[str], bodies: list[Body] | None) -> list[tuple[Path, 
 
 def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", engine: str = "workbench",
               resolution: tuple[int, int] = (960, 720), save_blend: bool = False, log=print,
-              bodies: list[Body] | None = None, view: str = "three-quarter") -> int:
+              bodies: list[Body] | None = None, view: str = "three-quarter", compare: bool = False) -> int:
     """Predict, key and render each task (for each body: `bodies`, else the task's own); returns 0 if all
-    succeeded, else 1. Writes OUT/summary.csv, a row per task and body."""
+    succeeded, else 1. Writes OUT/summary.csv, a row per task and body; with `compare`, for each task done by
+    several bodies, OUT/<task>/bodies.png with them side by side (compare_bodies)."""
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     start_file = bpy.data.filepath
     rows = []
     runs = _runs(task_paths, bodies)
+    done: dict[Path, tuple[Task, str, list]] = {}       # task file -> (task, its name, [(body, result, rig)])
     svc = service.session(python_args=tuple(bpy.app.python_args), log_dir=out / ".solver")
     for i, (path, task, body, reason) in enumerate(runs, 1):
         t0 = time.time()
@@ -509,6 +552,8 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
             scene = bpy.context.scene
             result = _solve(svc, doc, folder, log)
             rig = rig_file_for(body, folder / ".job") if body is not None else None
+            if body is not None:
+                done.setdefault(path, (task, name, []))[2].append((body, result, rig))
             ob = setup_task_scene(task, result, rig)
             apply_result(ob, result, scene)
             arrow = add_load_arrow(ob)
@@ -542,6 +587,13 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
         row["time_s"] = f"{time.time() - t0:.1f}"
         rows.append(row)
     service.stop_session()
+    for task, name, solved in done.values() if compare and render != "none" else ():
+        if len(solved) > 1:
+            try:
+                picture = compare_bodies(task, solved, out / name / "bodies.png", engine, resolution, view)
+                log(f"{name}: {len(solved)} bodies side by side in {picture}")
+            except Exception as e:                           # the results stand; only the picture is missing
+                log(f"{name}: the side-by-side picture failed: {e}")
     _write_summary(out / "summary.csv", rows)
     log("")
     log(f"{'task':<24} {'body':<10} {'status':<7} {'energy J':>9} {'peak %':>7} {'capable %':>9} {'RULA':>4} "
@@ -586,7 +638,7 @@ def main(argv: list[str]) -> int:
         print(f"santos: {e}", file=sys.stderr)
         return 2
     return run_batch(args.tasks, args.out, args.render, args.engine, tuple(args.resolution), args.blend,
-                     log=lambda s: print(s, flush=True), bodies=bodies, view=args.view)
+                     log=lambda s: print(s, flush=True), bodies=bodies, view=args.view, compare=args.compare)
 
 
 def run_from_sys_argv() -> None:

@@ -779,13 +779,24 @@ def test_changing_the_body_rebuilds_the_rig_and_keeps_the_task(santos, scene):
 def test_batch_predicts_each_task_for_each_body(santos, tmp_path):
     import csv
     batch = addon(santos, "batch")
-    bodies = addon(santos, "bodyrig").parse_bodies("female-5")
-    code = batch.run_batch([str(ROOT / "solver" / "examples" / "lever_pull_10N.json")], str(tmp_path), render="none",
-                           log=lambda s: None, bodies=bodies)
+    bodies = addon(santos, "bodyrig").parse_bodies("female-5,male-95")
+    code = batch.run_batch([str(ROOT / "solver" / "examples" / "lever_pull_10N.json")], str(tmp_path), render="stills",
+                           resolution=(240, 180), log=lambda s: None, bodies=bodies, compare=True)
     assert code == 0
     result = json.loads((tmp_path / "lever_pull_10N" / "female-5" / "result.json").read_text())
     assert result["model"]["body_name"] == "female-5" and result["ergonomics"]["population"] == "female"
     rows = list(csv.DictReader((tmp_path / "summary.csv").open()))
-    assert [(r["task"], r["body"], r["sex"], r["stature_m"], r["mass_kg"], r["status"]) for r in rows] == \
-        [("lever_pull_10N", "female-5", "female", "1.5144", "50.84", "ok")]
+    assert [(r["task"], r["body"], r["sex"], r["stature_m"], r["mass_kg"], r["status"]) for r in rows][0] == \
+        ("lever_pull_10N", "female-5", "female", "1.5144", "50.84", "ok")
+    assert [r["body"] for r in rows] == ["female-5", "male-95"]
+    # both side by side in one picture under one camera: the taller body spans more of the picture's height
+    img = bpy.data.images.load(str(tmp_path / "lever_pull_10N" / "bodies.png"))
+    px = np.empty(img.size[0] * img.size[1] * 4, np.float32)
+    img.pixels.foreach_get(px)
+    px = px.reshape(img.size[1], img.size[0], 4)[:, :, :3]
+    assert tuple(img.size) == (240, 180) and px.std() > 0.05
+    skin = (px[:, :, 0] > px[:, :, 2] + 0.1) & (px[:, :, 0] > 0.5)                    # the legs' plain skin
+    cols = np.flatnonzero(skin.any(axis=0))
+    left, right = skin[:, cols[cols < cols.mean()]], skin[:, cols[cols >= cols.mean()]]
+    assert np.flatnonzero(right.any(axis=1)).ptp() > np.flatnonzero(left.any(axis=1)).ptp()
     assert batch.main(["predict", "x.json", "--out", str(tmp_path), "--bodies", "robot-3"]) == 2
