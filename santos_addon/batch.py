@@ -46,6 +46,7 @@ __all__ = ["main", "run_from_sys_argv", "run_batch", "parser"]
 
 MARKER = (1.0, 0.0, 0.85, 1.0)          # targets, path and load arrow: magenta, outside the viridis scale
 FLOOR = (0.80, 0.80, 0.78, 1.0)
+STILL_AA, MOVIE_AA = '8', 'FXAA'       # Workbench anti-aliasing: 8 samples for the key frames, FXAA for the movie
 # the cameras' directions, in the armature's axes (Blender: -X its right, -Y its front), toward the camera
 VIEWS = {"three-quarter": (-0.8, -1.0, 0.32), "side": (-1.0, -0.5, 0.3)}
 KEY_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -311,6 +312,7 @@ def configure_render(scene: bpy.types.Scene, engine: str, resolution: tuple[int,
         sh.show_object_outline, sh.object_outline_color = True, (0.25, 0.25, 0.25)
         scene.display.light_direction = (-0.3, 0.4, 0.87)        # from the front right, above: shadows behind
         scene.display.shadow_focus = 0.6
+        scene.display.render_aa = STILL_AA
     else:
         world.use_nodes = True
         bg = world.node_tree.nodes.get("Background")
@@ -326,6 +328,10 @@ def configure_render(scene: bpy.types.Scene, engine: str, resolution: tuple[int,
         scene.collection.objects.link(lob)
         lob.rotation_euler = (math.radians(35), 0.0, math.radians(-35))
     scene.render.image_settings.file_format = 'PNG'
+    for ob in scene.objects:        # Workbench: the skinned cage, as smooth-shaded as subdivided at these sizes
+        sub = ob.modifiers.get("Subdivision") if "santos_segment" in ob else None
+        if sub is not None:
+            sub.render_levels = 0 if engine == "workbench" else 1
 
 
 def _set_frame(scene: bpy.types.Scene, frame: float) -> None:
@@ -412,6 +418,8 @@ def render_outputs(scene: bpy.types.Scene, ob: bpy.types.Object, result: dict, f
                 setattr(scene.render, flag, False)
         scene.render.use_stamp_time = True
         scene.render.filepath = str(stills_dir / "frame_")
+        aa = scene.display.render_aa
+        scene.display.render_aa = MOVIE_AA            # (Workbench) every frame at 0.3x a key frame's cost
         bpy.ops.render.render(animation=True)
         out["frames"] = sorted(str(p) for p in stills_dir.glob("frame_*.png"))
         r = scene.render
@@ -423,6 +431,7 @@ def render_outputs(scene: bpy.types.Scene, ob: bpy.types.Object, result: dict, f
         bpy.ops.render.render(animation=True)
         r.image_settings.file_format = 'PNG'
         r.use_stamp = False
+        scene.display.render_aa = aa
         made = sorted(folder.glob(f"{movie.stem}*.mp4"))
         if made and made[0] != movie:
             os.replace(made[0], movie)
@@ -572,7 +581,8 @@ def run_batch(task_paths: list[str], out_dir: str, render: str = "animation", en
                 markers = [t.object.matrix_world.translation for t in ob.santos.targets if t.object]
                 if arrow is not None:
                     markers.append(_grip_world(ob) + 0.3 * Vector(ob.santos.force).normalized())
-                add_floor(ob)
+                if ob.santos.body_display == 'HUMAN':        # (the capsules have no legs to stand on it)
+                    add_floor(ob)
                 frame_camera(scene, ob, np.asarray(result["times"]), markers, view)
                 who = f" ({body.name})" if body is not None else ""
                 caption = add_legend(scene, f"{name}{who}: total metabolic energy {energy:.1f} J")

@@ -194,18 +194,22 @@ def smoothed_weights(W: np.ndarray, face_sizes: np.ndarray, face_vertices: np.nd
     """W with the rows of `movable` vertices relaxed toward their mesh neighbours' mean `iterations` times (the
     other rows held), rows summing to 1."""
     starts = np.r_[0, np.cumsum(face_sizes)[:-1]]
-    nxt = face_vertices.copy()
-    for a, k in zip(starts, face_sizes):                # each face's edges: vertex -> the next one round it
-        nxt[a:a + k] = np.roll(face_vertices[a:a + k], -1)
+    nxt = np.roll(face_vertices, -1)                     # each face's edges: vertex -> the next one round it
+    last = starts + face_sizes - 1
+    nxt[last] = face_vertices[starts]
     i, j = np.r_[face_vertices, nxt], np.r_[nxt, face_vertices]
     degree = np.bincount(i, minlength=len(W)).astype(float)
     W = W.copy()
     rows = np.flatnonzero(movable & (degree > 0))
+    inv = 1.0 / np.maximum(degree, 1.0)
+    local = np.full(len(W), -1)
+    local[rows] = np.arange(len(rows))
+    edge = local[i] >= 0                                  # only the edges into the relaxed rows matter
+    to, frm = local[i[edge]], j[edge]
     for _ in range(iterations):
-        mean = np.zeros_like(W)
-        np.add.at(mean, i, W[j])
-        mean /= np.maximum(degree, 1.0)[:, None]
-        W[rows] = (1 - rate) * W[rows] + rate * mean[rows]
+        mean = np.column_stack([np.bincount(to, weights=W[frm, c], minlength=len(rows))
+                                for c in range(W.shape[1])])
+        W[rows] = (1 - rate) * W[rows] + rate * (mean * inv[rows, None])
     return W / W.sum(axis=1, keepdims=True)
 
 
