@@ -441,10 +441,12 @@ def render_outputs(scene: bpy.types.Scene, ob: bpy.types.Object, result: dict, f
 
 
 def compare_bodies(task: Task, runs: list[tuple[Body, dict, Path]], path: Path, engine: str = "workbench",
-                   resolution: tuple[int, int] = (960, 720), view: str = "three-quarter", fraction: float = 0.5) -> Path:
+                   resolution: tuple[int, int] = (960, 720), view: str = "three-quarter",
+                   fraction: float | None = None) -> Path:
     """One picture of the same task done by several bodies (body, its result, its rig file), side by side on
-    one floor, left to right in the picture in the given order, each with its own targets and heat map, at
-    `fraction` of the motion, under one camera (so their sizes compare): PNG `path`."""
+    one floor, left to right in the picture in the given order, each with its own targets and heat map, under
+    one camera (so their sizes compare), at `fraction` of the motion, by default at the hardest moment (the
+    largest torque as a share of its limit, over the bodies): PNG `path`."""
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     toward = Vector(VIEWS[view]).normalized()
@@ -463,10 +465,14 @@ def compare_bodies(task: Task, runs: list[tuple[Body, dict, Path]], path: Path, 
     times = np.asarray(runs[0][1]["times"])
     markers = [t.object.matrix_world.translation for ob in rigs for t in ob.santos.targets if t.object]
     frame_camera(scene, rigs, times, markers, view)
-    k = int(round(fraction * (len(times) - 1)))
+    if fraction is None:
+        k, when = int(np.argmax(np.max([np.max(np.asarray(r["torque_ratio"]), axis=1) for _, r, _ in runs], axis=0))), \
+            " (the largest torque)"
+    else:
+        k, when = int(round(fraction * (len(times) - 1))), ""
     who = "   ".join(f"{b.name}: {b.stature:.2f} m, {b.mass:.0f} kg, {r['metabolic']['total_J']:.0f} J"
                      for b, r, _ in runs)
-    add_legend(scene, f"{task.name}, t = {times[k]:.2f} s\n{who}")
+    add_legend(scene, f"{task.name}, t = {times[k]:.2f} s{when}\n{who}")
     _set_frame(scene, float(frames_for(scene, times)[k]))
     _render_still(scene, path)
     return path

@@ -22,8 +22,9 @@ GRID = (0.75, 0.75, 0.75, 1.0)
 CURVE = (0.02, 0.16, 0.45, 1.0)
 LIMIT = (0.80, 0.10, 0.05, 1.0)
 KEY = (1.0, 0.0, 0.85, 1.0)         # the key frames: the markers' magenta
-BANDS = {"green": (0.05, 0.55, 0.10, 1.0), "yellow": (0.95, 0.70, 0.0, 1.0), "red": (0.80, 0.05, 0.03, 1.0),
-         "ok": (0.05, 0.55, 0.10, 1.0)}
+GREEN, YELLOW, RED = (0.05, 0.55, 0.10, 1.0), (0.95, 0.70, 0.0, 1.0), (0.80, 0.05, 0.03, 1.0)
+BANDS = {"green": GREEN, "yellow": YELLOW, "red": RED,                          # percent capable (3DSSPP)
+         "ok": GREEN, "action limit": YELLOW, "upper limit": RED}                # L5/S1 (NIOSH)
 
 
 def nice_ticks(lo: float, hi: float, count: int = 5) -> np.ndarray:

@@ -604,6 +604,7 @@ def test_batch_predicts_renders_and_reports_each_task(santos, tmp_path, capsys):
     assert rows["RULA maximum"].startswith(f"{erg['rula']['max']} (action level {erg['rula']['max_action_level']})")
     assert rows["L5/S1 compression peak"].startswith(f"{erg['l5s1']['peak_N']:.0f} N")
     assert list(plots.nice_ticks(0.0, 7.3)) == [0.0, 2.0, 4.0, 6.0, 8.0]
+    assert all(band is None or band in plots.BANDS for _, _, band in plots.summary_rows(result))   # every band coloured
     rows = list(csv.DictReader((out / "summary.csv").open()))
     assert [(r["task"], r["status"]) for r in rows] == [("lever_pull_10N", "ok"), ("too_low", "failed")]
     assert "out of reach by" in rows[1]["reason"] and float(rows[0]["energy_J"]) > 0

@@ -242,7 +242,8 @@ test -e {inside(ready)}
 
 
 def screenshots() -> int:
-    """docs/images/: the batch's contact sheet and a key frame of the 500 N pull, and the GUI, from real Blender."""
+    """docs/images/, from real Blender: the batch's contact sheet of the 500 N pull, the GUI after it, and the
+    5th-percentile woman beside the 95th-percentile man doing the 1 kg curl."""
     provision()
     zips = sorted((ROOT / "dist").glob("*linux_x64.zip"))
     if not zips:
@@ -266,6 +267,15 @@ def screenshots() -> int:
         out = ws / "out" / "lever_pull_500N"
         shutil.copy2(out / "contact_sheet.png", images / "lever_pull_500N_contact_sheet.png")
         gui_screenshot(ws, out / "result.json", images / "blender_gui_lever_pull_500N.png")
+        # the 5th-percentile woman beside the 95th-percentile man, doing the 1 kg curl
+        shutil.rmtree(ws / "out")
+        r = batch(ws, [str(ROOT / "solver" / "examples" / "biceps_curl_1kg.json")], render="stills",
+                  extra=("--bodies", "female-5,male-95", "--compare", "--resolution", "1200", "900"))
+        print(r.stdout[-1500:])
+        if r.returncode != 0 or not (ws / "out" / "biceps_curl_1kg" / "bodies.png").exists():
+            print(r.stderr[-3000:])
+            return 1
+        shutil.copy2(ws / "out" / "biceps_curl_1kg" / "bodies.png", images / "biceps_curl_1kg_female5_male95.png")
     print(f"wrote {images}")
     return 0
 
