@@ -54,7 +54,9 @@ def test_auto_mode_compiles_in_the_background_while_the_vm_serves(kernel_cache, 
     assert time.perf_counter() - t0 < 20                        # and it did not wait for a compiler
     folder = kernel_cache / "kernels"
     under_way = {p.stem for p in folder.glob("*.lock")} | {p.stem for p in folder.glob("*.so")}
-    assert len(under_way) == len(COMPILED)      # one detached compile per kernel, under way (a small one may be done)
+    failed = {p.name: p.read_text(errors="replace") for p in folder.glob("*.log")}
+    assert len(under_way) == len(COMPILED), (sorted(p.name for p in folder.iterdir()), failed)  # one detached
+    # compile per kernel, under way (a small one may be done); a failed one would have left its reason
     deadline = time.time() + 600
     while time.time() < deadline and len(list(folder.glob("*.so"))) < len(COMPILED):
         time.sleep(1.0)
@@ -129,3 +131,17 @@ def test_a_bad_kernel_mode_is_an_input_error(tmp_path):
     r = _cli(tmp_path, {"SANTOS_KERNELS": "fastest"})
     assert r.returncode == 2 and "SANTOS_KERNELS='fastest'" in r.stderr and "auto, compiled, vm" in r.stderr
     assert not (tmp_path / "r.json").exists()
+
+
+def test_kernel_sources_get_names_casadi_accepts(tmp_path):
+    """The generated sources' random names: CasADi's Function::check_name refused a double or trailing underscore,
+    which mkstemp's random part could make (the background compile of such a kernel never started)."""
+    bound = _bound()
+    fn = sample_kernels(bound.model, bound.structure, "metabolic").hand_hess
+    names = set()
+    for _ in range(100):
+        src = compiled._source(fn, tmp_path)
+        names.add(src.name)
+        assert "__" not in src.stem and not src.stem.endswith("_") and src.read_text().strip()
+        src.unlink()
+    assert len(names) == 100

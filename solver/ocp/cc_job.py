@@ -7,7 +7,7 @@ it also runs detached, with no package on its path).
 --serial: wait for an exclusive lock on FILE first (POSIX), so background compiles run one after another.
 
 Writes LIBRARY atomically (a temporary name, then a rename), removes SOURCE and LOCK whatever happens, and exits
-with the compiler's code.
+with the compiler's code. A failed compile leaves its reason (the compiler's output) in LIBRARY.log.
 """
 import os
 import subprocess
@@ -35,9 +35,17 @@ def main(argv: list[str]) -> int:
             pass
     tmp = f"{lib}.{os.getpid()}.tmp"
     try:
-        rc = subprocess.run([cc, *flags, src, "-o", tmp], stdin=subprocess.DEVNULL).returncode
+        try:
+            run = subprocess.run([cc, *flags, src, "-o", tmp], stdin=subprocess.DEVNULL, capture_output=True)
+            rc, output = run.returncode, run.stdout + run.stderr
+        except OSError as e:
+            rc, output = 127, str(e).encode()
         if rc == 0:
             os.replace(tmp, lib)
+        else:
+            with open(f"{lib}.log", "wb") as log:
+                log.write(output[-4000:] or f"exit code {rc}".encode())
+        sys.stderr.buffer.write(output)           # (compile_now reports it)
         return rc
     finally:
         for path in (tmp, src, lock):

@@ -21,9 +21,9 @@ import platform
 import shutil
 import subprocess
 import sys
-import tempfile
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from pathlib import Path
 
@@ -131,9 +131,16 @@ def kernels(wanted: dict[str, tuple[str, Callable[[], ca.Function]]]) -> dict[st
 
 
 def _source(fn: ca.Function, folder: Path) -> Path:
-    """fn's C source in a new file of `folder` (a name CasADi accepts: letters, digits, underscores)."""
-    fd, src = tempfile.mkstemp(prefix=fn.name() + "_", suffix=".c", dir=folder)
-    os.close(fd)
+    """fn's C source in a new file of `folder`, named as CasADi accepts (Function::check_name: letters and
+    digits after the kernel's name and one underscore; mkstemp's random part may hold underscores, and a double
+    or trailing one fails CasADi's check)."""
+    while True:
+        src = str(folder / f"{fn.name()}_{uuid.uuid4().hex}.c")
+        try:
+            os.close(os.open(src, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            break
+        except FileExistsError:
+            continue
     try:
         gen = ca.CodeGenerator(Path(src).name, {"with_header": False})
         gen.add(fn)
