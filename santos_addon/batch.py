@@ -191,11 +191,13 @@ def add_load_arrow(ob: bpy.types.Object) -> bpy.types.Object | None:
     return arrow
 
 
-def add_floor(ob: bpy.types.Object, radius: float = 0.9) -> bpy.types.Object:
-    """A light grey disc under the body, at the height its feet stand on (bodymesh.floor_height): it takes the
-    body's contact shadow."""
+def add_floor(ob: bpy.types.Object, radius: float = 0.9, offset: Vector | None = None) -> bpy.types.Object:
+    """A light grey disc under the body, at the height its feet stand on (bodymesh.floor_height), its centre
+    moved by `offset` (world, m): it takes the body's contact shadow."""
     rm = rigmap_of(ob)
     centre = ob.matrix_world @ Vector(to_blender(np.array([0.0, floor_height(rm), 0.0])))
+    if offset is not None:
+        centre += offset
     a = np.linspace(0.0, 2 * math.pi, 64, endpoint=False)
     verts = np.column_stack([centre.x + radius * np.cos(a), centre.y + radius * np.sin(a), np.full(64, centre.z)])
     return _mesh_object("floor", verts, [tuple(range(64))], _flat_material("Santos floor", FLOOR), FLOOR)
@@ -458,9 +460,7 @@ def compare_bodies(task: Task, runs: list[tuple[Body, dict, Path]], path: Path, 
         ob = setup_task_scene(task, result, rig_path)
         apply_result(ob, result, scene)
         rigs.append(ob)
-    centre = (len(runs) - 1) / 2 * step
-    floor = add_floor(rigs[0], radius=0.55 + 0.45 * (len(runs) - 1))
-    floor.location = (centre.x, centre.y, 0.0)               # (its disc was made about the first body)
+    add_floor(rigs[0], radius=0.55 + 0.45 * (len(runs) - 1), offset=(len(runs) - 1) / 2 * step)   # under all
     configure_render(scene, engine, resolution)
     times = np.asarray(runs[0][1]["times"])
     markers = [t.object.matrix_world.translation for ob in rigs for t in ob.santos.targets if t.object]

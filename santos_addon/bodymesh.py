@@ -100,6 +100,11 @@ def _blend_templates(d: dict, sex: str, level: float) -> tuple[np.ndarray, np.nd
     return V, L
 
 
+def _skew(v: np.ndarray) -> np.ndarray:
+    """The cross-product matrix of v: _skew(v) @ x == v x x."""
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The least rotation taking unit vector a to unit vector b."""
     v, c = np.cross(a, b), float(a @ b)
@@ -107,7 +112,7 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
         axis /= np.linalg.norm(axis)
         return 2 * np.outer(axis, axis) - np.eye(3)
-    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    K = _skew(v)
     return np.eye(3) + K + K @ K / (1 + c)
 
 
@@ -215,7 +220,7 @@ def smoothed_weights(W: np.ndarray, face_sizes: np.ndarray, face_vertices: np.nd
 
 def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     """The rotation by `angle` (rad) about unit `axis` (Rodrigues)."""
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    K = _skew(axis)
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
@@ -292,12 +297,13 @@ def body_mesh(rm: RigMap, data: dict | None = None) -> BodyMesh:
     for region, s in ARM.items():
         W[:, col[bone_of[s]]] += R[:, rid[region]]
     W /= W.sum(axis=1, keepdims=True)
-    face_bones = _face_columns(W, d["face_sizes"].astype(int), d["face_vertices"].astype(int))
+    sizes, flat = d["face_sizes"].astype(int), d["face_vertices"].astype(int)
+    face_bones = _face_columns(W, sizes, flat)
     # smoother weights where the skin folds most: around the right shoulder and across the waist (the static
     # vertices stay fully static, so they hold the waist's blend in place)
     near = (np.linalg.norm(V - lm["shoulder"], axis=1) < SMOOTH_SHOULDER) | \
         ((np.abs(V[:, 1]) < SMOOTH_WAIST) & (R[:, rid["rest"]] > 0.5))          # (not the hands beside it)
-    W = smoothed_weights(W, d["face_sizes"].astype(int), d["face_vertices"].astype(int),
+    W = smoothed_weights(W, sizes, flat,
                          near & (W[:, col[STATIC]] < 1.0 - 1e-9))
 
     # ---- fits per weight column ----
@@ -327,7 +333,7 @@ def body_mesh(rm: RigMap, data: dict | None = None) -> BodyMesh:
     grip = hand_fit.o0 + hand_fit.R.T @ (rm.grip_rest - hand_fit.o1)
     V = close_hand(V, lm, d["finger_weights"].astype(float), grip)
     # the fit takes the arm down from MakeHuman's A-pose: blended over a wider armpit, so that it does not fold
-    W_fit = smoothed_weights(W, d["face_sizes"].astype(int), d["face_vertices"].astype(int),
+    W_fit = smoothed_weights(W, sizes, flat,
                              (np.linalg.norm(V - lm["shoulder"], axis=1) < FIT_SHOULDER) & (W[:, col[STATIC]] < 1e-9),
                              FIT_ITERATIONS)
     Vf = _blend(V, W_fit, column_fits)
@@ -335,4 +341,4 @@ def body_mesh(rm: RigMap, data: dict | None = None) -> BodyMesh:
     if limb.any():
         swung = _blend((V - l_sh) @ swing.T + l_sh, W_fit, column_fits)
         Vf = Vf + limb[:, None] * (swung - Vf)
-    return BodyMesh(Vf, d["face_sizes"].astype(int), d["face_vertices"].astype(int), bones, W, face_bones)
+    return BodyMesh(Vf, sizes, flat, bones, W, face_bones)

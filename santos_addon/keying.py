@@ -125,7 +125,7 @@ class _Keyer:
             return self.action.fcurves.new(path, index=index, action_group=group)
         fc = self.action.fcurve_ensure_for_datablock(self.owner, path, index=index)
         if group:                                   # channel groups (one per bone) live in the slot's channelbag
-            bag = self.action.layers[0].strips[0].channelbag(self.owner.animation_data.action_slot)
+            bag = _channelbag(self.owner)
             grp = bag.groups.get(group) or bag.groups.new(group)
             fc.group = grp
         return fc
@@ -229,12 +229,17 @@ def heat_values(d: dict, rm: RigMap, source: str) -> dict[str, np.ndarray]:
     return {b.name: np.max(ratio[:, [c.index for c in b.channels]], axis=1) for b in rm.bones}
 
 
+def _channelbag(owner: bpy.types.ID):
+    """The channel bag of owner's slot in its (slotted, 4.4+) action."""
+    ad = owner.animation_data
+    return ad.action.layers[0].strips[0].channelbag(ad.action_slot)
+
+
 def _action_fcurves(owner: bpy.types.ID):
     """The F-curves of owner's action (slotted actions on 4.4+, Action.fcurves before)."""
-    ad = owner.animation_data
-    action = ad.action
+    action = owner.animation_data.action
     if hasattr(action, "layers") and action.layers:
-        return action.layers[0].strips[0].channelbag(ad.action_slot).fcurves
+        return _channelbag(owner).fcurves
     return action.fcurves
 
 
