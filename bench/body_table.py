@@ -32,9 +32,10 @@ t0 = time.perf_counter()
 r = predict(Task.from_dict(d))
 e = r.ergonomics
 worst = min(e["percent_capable_by_joint"].items(), key=lambda kv: kv[1]["min"])
+failure = r.failure()
 print(json.dumps({"success": r.success, "total_J": r.total_J, "worst_joint": worst[0], "worst_pct": worst[1]["min"],
                   "band": worst[1]["band"], "rula": e["rula"]["max"], "l5s1": e["l5s1"]["peak_N"],
-                  "time_s": time.perf_counter() - t0, "violated": r.data["constraints"]["violated"]}))
+                  "time_s": time.perf_counter() - t0, "reason": failure[1] if failure else ""}))
 """
 
 
@@ -46,11 +47,7 @@ def row(task: str, body: str) -> dict:
 
 def cell(r: dict) -> str:
     if not r["success"]:
-        limits = sorted({v.split(" exceeded")[0].removeprefix("torque limit of ") for v in r["violated"]
-                         if v.startswith("torque limit")})
-        what = ("beyond its strength: " + ", ".join(limits)) if limits else \
-            "no feasible motion: " + ("; ".join(r["violated"][:2]) or "IPOPT found none")
-        return f"| {what} | | | | {r['time_s']:.1f} |"
+        return f"| {r['reason']} | | | | {r['time_s']:.1f} |"
     return (f"| {r['total_J']:.1f} | {r['worst_joint']} {r['worst_pct']:.1f} % ({r['band']}) | {r['rula']} | "
             f"{r['l5s1']:.0f} | {r['time_s']:.1f} |")
 

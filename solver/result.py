@@ -81,6 +81,20 @@ class Result:
     def solver(self) -> dict:
         return self.data["solver"]
 
+    def failure(self) -> tuple[str, str] | None:
+        """Why a failed solve failed, for people: ("beyond strength", "beyond its strength: elbow_flexion, ...")
+        when torque limits could not be met, else ("infeasible", the violated constraints or IPOPT's status);
+        None for a successful one."""
+        if self.success:
+            return None
+        violated = self.data["constraints"]["violated"]
+        limits = sorted({v.split(" exceeded")[0].removeprefix("torque limit of ") for v in violated
+                         if v.startswith("torque limit")})
+        if limits:
+            return "beyond strength", "beyond its strength: " + ", ".join(limits)
+        detail = "; ".join(violated[:2]) or f"IPOPT ended with {self.solver.get('status', 'no solution')}"
+        return "infeasible", "no feasible motion: " + detail
+
     @property
     def hand(self) -> dict:
         return self.data["hand"]

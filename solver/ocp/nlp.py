@@ -40,7 +40,21 @@ from .spec import ProblemSpec
 __all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS"]
 
 CP_MARGIN = 0.5         # rad: control points may lie this far outside the joint limits (samples may not)
-THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)))
+
+
+def _threads() -> int:
+    """Threads for the per-sample kernels: SANTOS_THREADS if set (a sweep's workers set 1: one case per core), else
+    the cores this process may use, at most 4."""
+    raw = os.environ.get("SANTOS_THREADS", "").strip()
+    if raw:
+        if not raw.isdigit() or int(raw) < 1:
+            raise ValueError(f"SANTOS_THREADS must be a positive whole number, got {raw!r}")
+        return int(raw)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(4, cores))
+
+
+THREADS = _threads()
 
 # (iteration, objective, infeasibility()) -> False to stop; set per solve, per thread. The infeasibility (the
 # largest bound or constraint violation) is computed only when called.
