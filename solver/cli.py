@@ -11,11 +11,15 @@
                                                            strengths; -o writes it as a rig file
     serve                                                  a persistent solver: JSON lines on stdin and stdout
                                                            (solve, warm re-solve, cancel, shutdown)
+    sweep SWEEP.json -o DIR [--scheduler ADDRESS] [--workers N] [--plan]
+                                                           a design sweep (bodies x task variants) on Dask:
+                                                           DIR/cases, summary.csv, accommodation.csv, plots
     summary                                                the model and the torques of a sample posture
     dh                                                     the derived Denavit-Hartenberg table (Markdown)
 
-Exit codes: 0 success; 1 the solve failed (did not converge, or a constraint is violated); 2 invalid input (bad
-task or rig file, unreachable target, missing file); 130 / 143 stopped by Ctrl-C / SIGTERM. Output files are
+Exit codes: 0 success; 1 the solve failed (did not converge, or a constraint is violated), or a sweep has cases
+without an answer; 2 invalid input (bad task, sweep or rig file, unreachable target, missing file, a cluster that
+cannot be reached); 130 / 143 stopped by Ctrl-C / SIGTERM. Output files are
 written atomically, and only on success.
 """
 from __future__ import annotations
@@ -255,6 +259,52 @@ def cmd_body(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """A design sweep (solver/sweep): every case solved on Dask, written to DIR as it finishes."""
+    try:
+        from .sweep import Sweep, SweepError
+        from .sweep.run import plan
+    except ImportError as e:           # the Blender extension's copy of the solver has no sweep, nor its extra
+        return _error("invalid_input", f"the sweep needs the solver's 'sweep' extra (Dask, tqdm, matplotlib): pip "
+                      f"install -e '.[sweep]' in a checkout ({e})", EXIT_INVALID, True)
+    try:
+        sweep = Sweep.from_file(args.sweep)
+    except SweepError as e:
+        return _error("invalid_input", str(e), EXIT_INVALID, True)
+    if args.workers is not None and args.workers < 1:
+        return _error("invalid_input", f"--workers must be at least 1, got {args.workers}", EXIT_INVALID, True)
+    out = Path(args.output) if args.output else None
+    if args.plan:
+        print(plan(sweep, out, args.workers))
+        return EXIT_OK
+    if out is None:
+        return _error("invalid_input", "give the output folder: -o DIR", EXIT_INVALID, True)
+    from .fileio import atomic_write_text
+    from .sweep.report import write_reports
+    from .sweep.run import ClusterError, run_sweep
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        return _error("invalid_input", f"cannot make the output folder {out}: {e}", EXIT_INVALID, True)
+    atomic_write_text(out / "sweep.json", json.dumps(sweep.to_dict(), indent=1))
+    try:
+        records, lost, stopped = run_sweep(sweep, out, args.scheduler, args.workers, log, fresh=args.fresh)
+    except ClusterError as e:
+        return _error("invalid_input", str(e), EXIT_INVALID, True)
+    for path in write_reports(sweep, out, records, lost, plots=stopped is None):
+        log(f"wrote {path}")
+    ok = sum(r["status"] == "ok" for r in records.values())
+    log(f"{len(records)} of {len(sweep.cases)} cases finished ({ok} with a motion, {len(records) - ok} failed with "
+        f"a reason), {len(lost)} without an answer")
+    if stopped is not None:
+        return EXIT_SIGNAL[stopped]
+    return EXIT_FAILED if lost else EXIT_OK
+
+
 def cmd_model(args: argparse.Namespace) -> int:
     try:
         model = load_model(args.rig)
@@ -304,6 +354,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     b.add_argument("--strength-percentile", type=float, default=50.0, help="strength percentile, 1..99 (default 50)")
     b.add_argument("-o", "--output", help="write the body as a rig file (santos-rig/1 TOML)")
     sub.add_parser("serve", help="a persistent solver process: JSON-line requests on stdin, answers on stdout")
+    w = sub.add_parser("sweep", help="a design sweep on Dask: bodies x variants of a task (santos-sweep/1)")
+    w.add_argument("sweep", help="sweep file (santos-sweep/1 JSON)")
+    w.add_argument("-o", "--output", help="output folder: cases/, results/, summary.csv, accommodation.csv, plots/")
+    w.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:8786); default: a local "
+                                       "cluster of this machine's cores")
+    w.add_argument("--workers", type=int, help="local workers (default: one per core); with --scheduler, how many "
+                                               "workers to wait for")
+    w.add_argument("--plan", action="store_true", help="list the cases and the estimated time without solving")
+    w.add_argument("--fresh", action="store_true", help="solve every case again, even those finished in DIR")
     sub.add_parser("summary", help="print the model and the joint torques of a sample posture")
     sub.add_parser("dh", help="print the derived Denavit-Hartenberg table (Markdown)")
     args = parser.parse_args(argv)
@@ -317,6 +376,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return cmd_assess(args)
     if args.command == "body":
         return cmd_body(args)
+    if args.command == "sweep":
+        return cmd_sweep(args)
     if args.command == "serve":
         from .serve import main as serve
         return serve()

@@ -91,8 +91,10 @@ def test_manifest_and_built_zip_validate(extension_zip):
     assert "blender_manifest.toml" in names and "__init__.py" in names and "rigs/santos21.toml" in names
     assert any(n.startswith("wheels/casadi-") for n in names) and any(n.startswith("wheels/scipy-") for n in names)
     assert not any(n.startswith("wheels/numpy") for n in names)           # Blender brings numpy
-    for bad in ("tests/", "docs/", "bench/", "tools/", ".git", "__pycache__", ".egg-info", "pyproject.toml"):
+    for bad in ("tests/", "docs/", "bench/", "tools/", ".git", "__pycache__", ".egg-info", "pyproject.toml",
+                "solver/sweep/"):                                  # the Dask sweep does not run in Blender
         assert not any(bad in n for n in names), bad
+    assert not any(w in n for n in names for w in ("dask", "distributed", "tqdm", "matplotlib"))
 
 
 def test_unregister_leaves_nothing_behind(santos):

@@ -150,7 +150,7 @@ def test_signal_stops_cleanly(tmp_path, signum, code):
 def test_cli_help_lists_the_commands():
     r = run("--help")
     assert r.returncode == 0
-    for word in ("predict", "validate", "show", "summary", "dh", "130 / 143"):
+    for word in ("predict", "validate", "show", "summary", "dh", "serve", "sweep", "130 / 143"):
         assert word in r.stdout
 
 

@@ -39,6 +39,20 @@ def test_solver_never_imports_bpy_and_imports_itself_relatively(path):
             assert node.module.split(".")[0] not in ("bpy", "solver", "santos_addon"), (path, node.module)
 
 
+SWEEP_ONLY = ("dask", "distributed", "tqdm", "matplotlib")
+
+
+@pytest.mark.parametrize("path", [p for p in SOLVER_FILES if "sweep" not in p.relative_to(ROOT).parts],
+                         ids=lambda p: str(p.relative_to(ROOT)))
+def test_only_the_sweep_imports_its_extra(path):
+    """Dask, tqdm and matplotlib are the `sweep` extra: the solver the extension bundles never imports them."""
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+            [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 else []
+        for name in names:
+            assert name.split(".")[0] not in SWEEP_ONLY, (path, name)
+
+
 def test_manifest():
     m = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
     for key in ("schema_version", "id", "name", "tagline", "version", "type", "maintainer", "license",
