@@ -190,3 +190,24 @@ def test_case_files_are_checked_and_reports_written(tmp_path):
         assert (tmp_path / "plots" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert stat.S_IMODE((tmp_path / "plots" / png).stat().st_mode) == 0o666 & ~mask      # not private
     assert not list(tmp_path.rglob(".*.tmp"))
+
+
+def test_a_case_that_cannot_be_done_is_an_answer_with_its_reason():
+    """What a worker runs: a real solve; beyond strength, beyond reach and an invalid task are answers, not
+    exceptions (so they are written as finished cases)."""
+    from solver.sweep.case import solve_case
+    from solver.task import Task
+    heavy = {"schema": "santos-task/1", **TASK, "duration": 0.6, "time_step": 0.1, "body": "female-5",
+             "waypoints": [{"time": 0.0, "position": [0.4, -0.15, 0.3]}, {"time": 0.6, "position": [0.3, 0.2, 0.3]}],
+             "loads": [{"link": 21, "point": "grip", "mass": 40.0}],
+             "options": {"control_points": 5, "coarse_samples": 0, "max_iterations": 60}}
+    a = solve_case(Task.from_dict(heavy).to_dict())
+    assert (a["status"], a["failure"]) == ("failed", "beyond strength") and a["result"] is None
+    assert a["reason"].startswith("beyond its strength: ") and "elbow_flexion" in a["reason"]
+    assert a["solve"]["iterations"] == 60 and a["solve"]["time_s"] > 0
+    far = copy.deepcopy(heavy)
+    far["waypoints"][-1]["position"] = [0.3, 1.6, 0.3]
+    a = solve_case(Task.from_dict(far).to_dict())
+    assert (a["status"], a["failure"]) == ("failed", "beyond reach") and "reach" in a["reason"]
+    a = solve_case({**Task.from_dict(heavy).to_dict(), "duration": -1})
+    assert (a["status"], a["failure"]) == ("failed", "invalid") and "duration" in a["reason"]

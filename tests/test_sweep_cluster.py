@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -85,16 +86,42 @@ def test_local_cluster_sweep_then_reruns_skip_and_redo(tmp_path):
     first, second = (out / "cases" / f"{row['case']}.json" for row in rows[:2])
     first.write_text(first.read_text()[:100])
     (out / "results" / f"{rows[1]['case']}.json").unlink()
-    r = subprocess.run(sweep_cmd(str(spec), "-o", str(out), "--workers", "1"), cwd=ROOT, capture_output=True,
-                       text=True, timeout=600, env=env())
-    assert r.returncode == 0, r.stderr
-    assert "4 finished before, 2 to solve" in r.stderr
-    assert f"case {rows[0]['case']} (female-5) is solved again: {first.name} is not a whole JSON file" in r.stderr
-    assert f"(male-95) is solved again: its result file results/{rows[1]['case']}.json is missing" in r.stderr
+    code, text = in_terminal(sweep_cmd(str(spec), "-o", str(out), "--workers", "1"))      # on a terminal: a bar
+    assert code == 0, text
+    assert "4 finished before, 2 to solve" in text
+    assert f"case {rows[0]['case']} (female-5) is solved again: {first.name} is not a whole JSON file" in text
+    assert f"(male-95) is solved again: its result file results/{rows[1]['case']}.json is missing" in text
+    assert re.search(r"curl: 100%\|.*\| 6/6 \[\d\d:\d\d<00:00, .*case.*ok=4, failed=2, left=0\]", text), text
+    assert re.search(r"curl:  83%\|.*\| 5/6 \[\d\d:\d\d<\d\d:\d\d, .*left=1\]", text), text      # an ETA
     assert [row["status"] for row in summary(out)] == [row["status"] for row in rows]
     again = records(out)               # the same case solved again (on another worker) gives the same motion
     for case in (rows[0]["case"], rows[1]["case"]):
         assert again[case]["outcomes"]["energy_J"] == pytest.approx(recs[case]["outcomes"]["energy_J"], rel=1e-9)
+
+
+def in_terminal(cmd: list[str], timeout: float = 600) -> tuple[int, str]:
+    """Run `cmd` on a pseudo-terminal of 120 columns; its exit code and everything it wrote (\\r as newlines)."""
+    import fcntl
+    import pty
+    import struct
+    import termios
+    pid, fd = pty.fork()
+    if pid == 0:                                                              # the child: exec at once
+        os.chdir(ROOT)
+        os.execve(cmd[0], cmd, env())
+    fcntl.ioctl(fd, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))
+    out, deadline = b"", time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            chunk = os.read(fd, 65536)
+        except OSError:                                                       # the child closed the terminal
+            break
+        if not chunk:
+            break
+        out += chunk
+    _, status = os.waitpid(pid, 0)
+    os.close(fd)
+    return os.waitstatus_to_exitcode(status), out.decode(errors="replace").replace("\r", "\n")
 
 
 def _start(cmd: list[str], log: Path) -> subprocess.Popen:

@@ -197,10 +197,10 @@ def run_sweep(sweep: Sweep, out: Path, scheduler: str | None = None, workers: in
             done_now += 1
             bar.update(1)
             left = len(todo) - done_now
-            bar.set_postfix(ok=counts["ok"], failed=counts["failed"] + len(lost), left=left, refresh=False)
+            bar.set_postfix({"ok": counts["ok"], "failed": counts["failed"] + len(lost), "left": left}, refresh=False)
             eta = (time.perf_counter() - t0) / done_now * left
             values = ", ".join(f"{p}={_short(v)}" for p, v in zip(sweep.axis_names, c.values))
-            msg = (f"[{len(records) + len(lost)}/{len(sweep.cases)}] {values} {line}; done {counts['ok']}, failed "
+            msg = (f"[{len(records) + len(lost)}/{len(sweep.cases)}] {values} {line}; ok {counts['ok']}, failed "
                    f"{counts['failed'] + len(lost)}, left {left}, eta {_duration(eta)}")
             (bar.write(msg, file=sys.stderr) if not bar.disable else log(msg))
     except _Stop as e:
