@@ -241,12 +241,32 @@ def build_body(context: bpy.types.Context, ob: bpy.types.Object, rm: RigMap | No
             print(f"Santos: {e}; showing the simple body")
             display = 'SIMPLE'
         else:
-            _human(ob, bm, where)
+            from .correctives import correctives
+            _human(ob, bm, where, correctives(bm, rm))
     if display == 'SIMPLE':
         _capsules(ob, rm, where)
     ob.santos["body_display_built"] = display      # what is built: the display property's update compares with it
     ob.santos.body_display = display
     return display
+
+
+def _corrective_keys(body: bpy.types.Object, ob: bpy.types.Object, V: np.ndarray, fixes: tuple) -> None:
+    """A shape key per corrective shape (its offsets on the rest mesh V, armature space) with its driver."""
+    if not fixes:
+        return
+    body.shape_key_add(name="Basis", from_mix=False)
+    for fix in fixes:
+        key = body.shape_key_add(name=f"fix {fix.joint} {math.degrees(fix.angle):.0f}", from_mix=False)
+        co = V.copy()
+        co[fix.vertices] += to_blender(fix.offsets)
+        key.data.foreach_set("co", co.ravel())
+        drv = key.driver_add("value").driver
+        drv.type = 'SCRIPTED'
+        var = drv.variables.new()
+        var.name, var.type = "v", 'SINGLE_PROP'
+        var.targets[0].id = ob
+        var.targets[0].data_path = f'pose.bones["{fix.bone}"].rotation_euler[{fix.axis}]'
+        drv.expression = fix.expression()
 
 
 def _capsules(ob: bpy.types.Object, rm: RigMap, where: bpy.types.Collection) -> None:
@@ -273,9 +293,10 @@ def _capsules(ob: bpy.types.Object, rm: RigMap, where: bpy.types.Collection) -> 
         seg[heat_prop(s.bone)] = 0.0
 
 
-def _human(ob: bpy.types.Object, bm, where: bpy.types.Collection) -> None:
+def _human(ob: bpy.types.Object, bm, where: bpy.types.Collection, fixes: tuple = ()) -> None:
     """The skinned human body (a bodymesh.BodyMesh) as one mesh parented to the armature: a vertex group per bone,
-    a material slot per bone (its heat material; the static faces plain skin)."""
+    a material slot per bone (its heat material; the static faces plain skin), and a shape key per corrective
+    shape (correctives.Corrective), driven by its DOF's channel."""
     from .bodymesh import STATIC
     V = to_blender(bm.vertices)
     sizes, flat = bm.face_sizes, bm.face_vertices
@@ -299,6 +320,7 @@ def _human(ob: bpy.types.Object, bm, where: bpy.types.Collection) -> None:
             vg.add([int(i)], float(bm.weights[i, k]), 'REPLACE')
         if b != STATIC:
             body[heat_prop(b)] = 0.0
+    _corrective_keys(body, ob, V, fixes)
     mod = body.modifiers.new("Armature", 'ARMATURE')
     mod.object, mod.use_deform_preserve_volume = ob, True
     sub = body.modifiers.new("Subdivision", 'SUBSURF')

@@ -54,6 +54,8 @@ class Channel:
     sign: float
     torque_pos: float       # N m
     torque_neg: float       # N m
+    lower: float = -math.pi  # rad: the joint's range
+    upper: float = math.pi
 
 
 @dataclass(frozen=True)
@@ -179,8 +181,8 @@ def load_rigmap(path: str | Path | None = None) -> RigMap:
         model = parse_model(doc, path, sha)
     except RigError as e:
         raise RigMapError(str(e)) from None
-    by_name = {j.name: (j.index - 1, np.asarray(j.centre), np.asarray(j.axis), j.torque_pos, j.torque_neg)
-               for j in model.joints}
+    by_name = {j.name: (j.index - 1, np.asarray(j.centre), np.asarray(j.axis), j.torque_pos, j.torque_neg,
+                        j.lower, j.upper) for j in model.joints}
     bones_raw = doc.get("bone")
     if not isinstance(bones_raw, list) or not bones_raw:
         raise RigMapError(f"{path}: no [[bone]] tables: the armature cannot be built")
@@ -210,8 +212,8 @@ def load_rigmap(path: str | Path | None = None) -> RigMap:
             raise RigMapError(f"{where}: tail is at the head")
         R, assign = _bone_frame(name, head, guide, [a for _, _, a, *_ in info])
         tail = head + np.linalg.norm(guide - head) * R[:, 1]
-        chans = tuple(Channel(jn, i, name, ax, sg, tp, tn)
-                      for jn, (i, _, _, tp, tn), (ax, sg) in zip(names, info, assign))
+        chans = tuple(Channel(jn, i, name, ax, sg, tp, tn, lo, hi)
+                      for jn, (i, _, _, tp, tn, lo, hi), (ax, sg) in zip(names, info, assign))
         used = [c.axis for c in chans]
         order = [a for a in range(3) if a not in used] + used[::-1]     # last letter = first joint (outermost)
         mode = "".join(AXES[a] for a in order)

@@ -666,14 +666,15 @@ def _face_normals(X: np.ndarray, faces: list[np.ndarray]) -> np.ndarray:
 
 def test_skinning_holds_in_poses_at_80_percent_of_every_dof(santos, scene, model):
     """Each DOF alone at 80 % of its range, from either end (so the shoulder flexes to 132 deg, the elbow to 120
-    deg): the static pelvis and legs do not move; every segment's own skin (weight >= 0.99 on its bone), more
-    than 4 cm along the bone from its joints, follows the segment's rigid motion within 3 mm; and no face within
-    12 cm of the shoulder or the elbow joint turns inside out (against the rotation its vertices' weights
-    blend). (Farther out, 13-15 cm down the front of the upper arm, three faces still fold at 132 deg of
-    shoulder flexion: docs/addon.md.)"""
+    deg): the static pelvis and legs do not move, and every segment's own skin (weight >= 0.99 on its bone), more
+    than 4 cm along the bone from its joints, follows the segment's rigid motion within 3 mm. And at every tenth
+    of each DOF's range from 10 % to 90 %, with the corrective shape keys their drivers set, no face of the body
+    turns inside out (against the rotation its vertices' weights blend)."""
     ob = add_santos(santos)
     body = next(c for c in ob.children if "santos_segment" in c)
     body.modifiers["Subdivision"].show_viewport = False            # the skinned cage itself
+    keys = body.data.shape_keys
+    assert len(keys.key_blocks) > 5 and all(fc.driver.is_simple_expression for fc in keys.animation_data.drivers)
     rm = addon(santos, "keying").rigmap_of(ob)
     bones = [b.name for b in rm.bones]
     names = [vg.name for vg in body.vertex_groups]
@@ -686,6 +687,10 @@ def test_skinning_holds_in_poses_at_80_percent_of_every_dof(santos, scene, model
         return c.reshape(-1, 3)
 
     rest = coords()
+    base = np.empty(3 * len(rest))
+    body.data.vertices.foreach_get("co", base)
+    assert all(kb.value == 0.0 for kb in keys.key_blocks)              # at rest every corrective is off
+    assert np.abs(rest - base.reshape(-1, 3)).max() < 1e-6
     W = np.zeros((len(rest), len(names)))
     for v in body.data.vertices:
         for g in v.groups:
@@ -701,39 +706,55 @@ def test_skinning_holds_in_poses_at_80_percent_of_every_dof(santos, scene, model
     faces = [np.array(p.vertices) for p in body.data.polygons]
     n_rest = _face_normals(rest, faces)
     face_w = np.array([W[f].mean(axis=0) for f in faces])
-    centres = np.array([rest[f].mean(axis=0) for f in faces])
-    near = {j: np.linalg.norm(centres - rest_of[b][:3, 3], axis=1) < 0.12
-            for j, b in (("shoulder", "upper_arm"), ("elbow", "forearm"))}
     cols = [names.index(b) for b in bones]
     worst_static, worst_rigid, folds = 0.0, {}, {}
     for c in rm.channels:
         lo, hi = model.lower[c.index], model.upper[c.index]
-        for q in (hi - 0.8 * (hi - lo), lo + 0.8 * (hi - lo)):
+        for f in np.linspace(0.1, 0.9, 9):
+            q = lo + f * (hi - lo)
             for pb in ob.pose.bones:
                 pb.rotation_euler = (0.0, 0.0, 0.0)
             e = [0.0, 0.0, 0.0]
             e[c.axis] = c.sign * q
             ob.pose.bones[c.bone].rotation_euler = e
             X = coords()
-            worst_static = max(worst_static, float(np.abs(X[static] - rest[static]).max()))
             motion = {b: np.array(ob.pose.bones[b].matrix) @ np.linalg.inv(rest_of[b]) for b in bones}
-            for b in bones:
-                if core[b].any():
-                    M = motion[b]
-                    err = np.linalg.norm(X[core[b]] - (rest[core[b]] @ M[:3, :3].T + M[:3, 3]), axis=1).max()
-                    worst_rigid[b] = max(worst_rigid.get(b, 0.0), float(err))
+            if round(f, 6) in (0.2, 0.8):
+                worst_static = max(worst_static, float(np.abs(X[static] - rest[static]).max()))
+                for b in bones:
+                    if core[b].any():
+                        M = motion[b]
+                        err = np.linalg.norm(X[core[b]] - (rest[core[b]] @ M[:3, :3].T + M[:3, 3]), axis=1).max()
+                        worst_rigid[b] = max(worst_rigid.get(b, 0.0), float(err))
             # the rotation each face's weights blend (static: none), against the face's own turn
             A = np.einsum("fk,kij->fij", face_w[:, cols], np.array([motion[b][:3, :3] for b in bones]))
             A += face_w[:, names.index("santos_static")][:, None, None] * np.eye(3)
             U, _, Vt = np.linalg.svd(A)
             expected = np.einsum("fij,fj->fi", U @ Vt, n_rest)
             flipped = np.einsum("fi,fi->f", _face_normals(X, faces), expected) < 0
-            for j, region in near.items():
-                if (flipped & region).any():
-                    folds[(j, c.joint, round(math.degrees(q)))] = int((flipped & region).sum())
+            if flipped.any():
+                folds[(c.joint, round(math.degrees(q)))] = int(flipped.sum())
     assert worst_static == 0.0, f"static vertices moved by up to {worst_static:.2e} m"
     assert max(worst_rigid.values()) < 3e-3, {b: f"{1000 * v:.2f} mm" for b, v in worst_rigid.items()}
-    assert not folds, folds                          # (joint, DOF, deg) -> faces turned inside out within 12 cm
+    assert not folds, folds                          # (DOF, deg) -> faces turned inside out
+    # the shapes were made on a model of Blender's skinning (santos_addon/correctives.py): it is Blender's
+    cm, rigmap = addon(santos, "correctives"), addon(santos, "rigmap")
+    bm = addon(santos, "bodymesh").body_mesh(rm)
+    mesh, fixes = cm._Mesh(bm, rm), cm.correctives(bm, rm)
+    for joint, deg in (("shoulder_flexion", 132.0), ("wrist_flexion", 50.0), ("spine1_flexion", 30.0)):
+        c = next(c for c in rm.channels if c.joint == joint)
+        q = math.radians(deg)
+        for pb in ob.pose.bones:
+            pb.rotation_euler = (0.0, 0.0, 0.0)
+        e = [0.0, 0.0, 0.0]
+        e[c.axis] = c.sign * q
+        ob.pose.bones[c.bone].rotation_euler = e
+        d = np.zeros_like(bm.vertices)
+        for f in fixes:
+            if f.joint == joint:
+                d[f.vertices] += f.weight(q) * f.offsets
+        X, _ = cm.posed(mesh, rm, c, q, cm._moving_weight(mesh, rm, c), bm.vertices + d)
+        assert np.abs(coords() - rigmap.to_blender(X)).max() < 1e-5, joint
 
 
 def test_a_5th_percentile_woman_rig_matches_the_solvers_body(santos, scene):

@@ -79,3 +79,38 @@ def test_each_body_stands_on_its_floor_at_its_stature_with_its_joints_inside(dat
 def test_heavier_bodies_get_the_heavier_shape():
     assert weight_level(1.75, 55.0) < weight_level(1.75, 75.0) < weight_level(1.75, 100.0)
     assert weight_level(1.75, 1.75 ** 2 * 22.5) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("spec", ["female-5", "male-95"])
+def test_corrective_shapes_unfold_every_dof_and_vanish_at_rest(data, tmp_path, spec):
+    """With the corrective shapes blended as their drivers blend them, no face turns inside out at any of 41
+    angles over each DOF's range from 10 % to 90 % (85 % for the waist's flexion: beyond it, 43 deg and more, the
+    belly folds against the static pelvis where the lumbar's own skin must follow its bone rigidly; the last tenth
+    of the shoulder's flexion and abduction, beyond 160 deg, folds too); the shapes are off at rest; each driver
+    expression computes its shape's weight."""
+    from santos_ergonomics.santos_addon import correctives as cm
+    rm = load_rigmap(rig_file_for(Body.from_spec(spec), tmp_path))
+    bm = body_mesh(rm, data)
+    fixes = cm.correctives(bm, rm)
+    assert fixes and all(len(f.vertices) == len(f.offsets) > 0 for f in fixes)
+    mesh = cm._Mesh(bm, rm)
+    every = np.arange(len(mesh.faces))
+    folds = {}
+    for c in rm.channels:
+        wm = cm._moving_weight(mesh, rm, c)
+        mine = [f for f in fixes if f.joint == c.joint]
+        assert all(f.weight(0.0) == 0.0 for f in mine)
+        span = c.upper - c.lower
+        top = 0.85 if c.joint == "spine1_flexion" else 0.9
+        for q in np.linspace(c.lower + 0.1 * span, c.lower + top * span, 41):
+            d = np.zeros_like(mesh.V)
+            for f in mine:
+                d[f.vertices] += f.weight(q) * f.offsets
+                v = c.sign * q
+                got = eval(f.expression(), {"clamp": lambda x, a, b: min(max(x, a), b), "min": min, "v": v})
+                assert got == pytest.approx(f.weight(q), abs=1e-12)
+            X, _ = cm.posed(mesh, rm, c, q, wm, mesh.V + d)
+            flipped = cm.flipped_faces(mesh, X, every, cm.expected_normals(mesh, rm, c, q, wm, every))
+            if flipped.any():
+                folds[(c.joint, round(float(np.degrees(q))))] = int(flipped.sum())
+    assert not folds, folds
