@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .checks import number
+from .fileio import read_json
 
 __all__ = ["TaskError", "Waypoint", "Path3", "TaskLoad", "Options", "AssessmentSettings", "Task", "SCHEMA"]
 
@@ -203,16 +204,7 @@ class Task:
     def from_file(cls, path: str | Path) -> Task:
         """Read and validate a task file. Raises TaskError naming the problem."""
         p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise TaskError(f"task file not found: {p}") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise TaskError(f"cannot read task file {p}: {e}") from None
-        try:
-            d = json.loads(text, parse_constant=lambda c: float(c))
-        except json.JSONDecodeError as e:
-            raise TaskError(f"{p}: not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}") from None
+        d = read_json(p, "task", TaskError)
         try:
             return cls.from_dict(d, source=p)
         except TaskError as e:

@@ -39,6 +39,16 @@ def env() -> dict:
     return {**os.environ, "PYTHONPATH": str(ROOT)}
 
 
+def lines_until(proc: subprocess.Popen, start: str) -> list[str]:
+    """proc's stderr lines up to and including the first that starts with `start`."""
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if line.startswith(start):
+            break
+    return lines
+
+
 def records(out: Path) -> dict:
     return {p.stem: json.loads(p.read_text()) for p in (out / "cases").glob("*.json")}
 
@@ -154,10 +164,7 @@ def test_existing_cluster_through_scheduler_survives_a_killed_worker(tmp_path):
                                  cwd=ROOT, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env())
         lines = []
         try:
-            for line in sweep.stderr:
-                lines.append(line)
-                if line.startswith("[1/6]"):
-                    break
+            lines += lines_until(sweep, "[1/6]")
             # one machine of the cluster dies mid-case: the worker with a case in flight is killed, nanny and all
             from distributed import Client
             with Client(address, timeout="20s") as probe:
@@ -195,11 +202,7 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cases(tmp_path):
     proc = subprocess.Popen(sweep_cmd(str(spec), "-o", str(out), "--workers", "2"), cwd=ROOT,
                             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env())
     try:
-        lines = []
-        for line in proc.stderr:
-            lines.append(line)
-            if line.startswith("[1/8]"):
-                break
+        lines = lines_until(proc, "[1/8]")
         proc.send_signal(signal.SIGINT)
         lines += proc.stderr.readlines()
         proc.wait(timeout=120)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..fileio import read_json
 from ..task import SCHEMA as TASK_SCHEMA
 from ..task import Task, TaskError
 
@@ -149,18 +150,7 @@ class Sweep:
     def from_file(cls, path: str | Path) -> Sweep:
         """Read and validate a sweep file (its base task may be a path relative to it). Raises SweepError."""
         p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise SweepError(f"sweep file not found: {p}") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise SweepError(f"cannot read sweep file {p}: {e}") from None
-        try:
-            d = json.loads(text, parse_constant=_no_constant)
-        except json.JSONDecodeError as e:
-            raise SweepError(f"{p}: not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}") from None
-        except ValueError as e:
-            raise SweepError(f"{p}: {e}") from None
+        d = read_json(p, "sweep", SweepError, parse_constant=_no_constant)
         try:
             return cls.from_dict(d, source=p)
         except SweepError as e:
