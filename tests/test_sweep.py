@@ -211,3 +211,19 @@ def test_a_case_that_cannot_be_done_is_an_answer_with_its_reason():
     assert (a["status"], a["failure"]) == ("failed", "beyond reach") and "reach" in a["reason"]
     a = solve_case({**Task.from_dict(heavy).to_dict(), "duration": -1})
     assert (a["status"], a["failure"]) == ("failed", "invalid") and "duration" in a["reason"]
+
+
+def test_the_solver_fingerprint_tells_another_solver_apart(tmp_path):
+    """What `sweep` compares with each worker's before submitting: the same tree elsewhere gives the same
+    fingerprint, a changed source file another."""
+    import shutil
+    for part in ("solver", "rigs"):
+        shutil.copytree(ROOT / part, tmp_path / part, ignore=shutil.ignore_patterns("__pycache__"))
+    probe = [sys.executable, "-c", "from solver.sweep.run import solver_fingerprint; print(solver_fingerprint())"]
+    ours = subprocess.run(probe, cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    theirs = subprocess.run(probe, cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+    assert ours == theirs and len(ours.strip()) == 64
+    with (tmp_path / "solver" / "energy.py").open("a") as f:
+        f.write("\n# another solver\n")
+    changed = subprocess.run(probe, cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+    assert changed != ours

@@ -21,7 +21,7 @@ from typing import Any
 from .case import CaseFileError, read_case, solve_case, write_case
 from .spec import Case, Sweep
 
-__all__ = ["run_sweep", "plan", "ClusterError", "default_workers", "estimate_case_s"]
+__all__ = ["run_sweep", "plan", "ClusterError", "default_workers", "estimate_case_s", "solver_fingerprint"]
 
 RETRIES = 1                     # reruns of a case whose solve raised (not a worker's death: Dask reschedules that)
 # Seconds per case on one worker of this machine, per output sample, for a warm worker (bench/bench_sweep.py).
@@ -84,10 +84,24 @@ def _duration(s: float) -> str:
 # The cluster
 # ---------------------------------------------------------------------------------------------------------
 
-def _probe() -> str:
-    """Runs on each worker: the solver's package is importable there (this function's own import proves it)."""
+def solver_fingerprint() -> str:
+    """The SHA-256 of the solver's source files and rig data, and of CasADi's version: equal where the same
+    solver runs (so a cluster's workers predict what this machine would)."""
+    import hashlib
+
     import casadi
-    return casadi.__version__
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256(casadi.__version__.encode())
+    for p in sorted([*root.rglob("*.py"), *(root.parent / "rigs").glob("*.toml")]):
+        if "__pycache__" not in p.parts:
+            h.update(str(p.relative_to(root.parent)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _probe() -> str:
+    """Runs on each worker: the solver's fingerprint there (this function's own import proves it is installed)."""
+    return solver_fingerprint()
 
 
 def connect(scheduler: str | None, workers: int | None, log: Callable[[str], Any]) -> tuple[Any, Any]:
@@ -118,14 +132,20 @@ def connect(scheduler: str | None, workers: int | None, log: Callable[[str], Any
             cluster.close()
         where = f"the Dask scheduler at {scheduler}" if scheduler else "a local Dask cluster"
         raise ClusterError(f"cannot reach {where}: {e}") from None
+    problem = None
     try:
-        client.run(_probe)
+        other = {w: f for w, f in client.run(_probe).items() if f != solver_fingerprint()}
+        if other:
+            problem = (f"{len(other)} of the cluster's workers run another version of the solver ({', '.join(other)})"
+                       ": install this one there: pip install 'santos-ergonomics-solver[sweep]' from this checkout")
     except Exception as e:                                   # an unpickling error, raised on the worker
+        problem = (f"the cluster's workers cannot run the solver ({type(e).__name__}: {e}); install it there: pip "
+                   "install 'santos-ergonomics-solver[sweep]' from this checkout")
+    if problem is not None:
         client.close()
         if cluster is not None:
             cluster.close()
-        raise ClusterError(f"the cluster's workers cannot run the solver ({type(e).__name__}: {e}); install it "
-                           "there: pip install 'santos-ergonomics-solver[sweep]' from this checkout") from None
+        raise ClusterError(problem)
     return client, cluster
 
 
