@@ -39,6 +39,12 @@ Progress = Callable[[dict], Any]
 Preview = Callable[["Result"], Any]
 
 
+# A warm start whose old motion needs more than this share above a torque limit under the new loads (0.1: 10 %)
+# starts with the larger barrier (ocp/nlp.py WARM_MU): 25 kg curl, load +20 %: 484 -> 173 iterations, the same
+# optimum; a moved target (1-3 % over) and the light tasks keep the small one (docs/performance.md)
+WARM_OVERLOAD = 1.1
+
+
 class PredictionError(RuntimeError):
     """A task that cannot be solved as posed."""
 
@@ -109,13 +115,7 @@ class Predictor:
         spline = BSpline(task.duration, opts.control_points)
         times = task.times
 
-        t_build = time.perf_counter()
         duals = self._duals(bound, warm_start)
-        problems = self._problems(bound, warm_start is not None, duals is not None, preview is not None)
-        build_s = time.perf_counter() - t_build
-        any_nlp = next(p for p in problems.values() if p is not None)
-        params = any_nlp.parameters(model, bound.load_parameters, bound.targets.points, bound.targets.tolerances)
-
         if warm_start is not None:
             P0 = warm_start_points(warm_start, spline, times, model.n_dof, opts.rest_to_rest)
             if duals is not None:
@@ -124,6 +124,15 @@ class Predictor:
             P0 = cold_start(bound, spline)
         guess = evaluate(bound, spline, P0)
         starts = perturbed_starts(bound, P0)
+        # the old motion far beyond the new torque limits (a heavier load on a task at its limits): a larger barrier
+        overload = float(np.max(np.abs(guess.tau) / model.torque_limit(guess.tau)))
+        far = duals is not None and overload > WARM_OVERLOAD
+
+        t_build = time.perf_counter()
+        problems = self._problems(bound, warm_start is not None, duals is not None, preview is not None, far)
+        build_s = time.perf_counter() - t_build
+        any_nlp = next(p for p in problems.values() if p is not None)
+        params = any_nlp.parameters(model, bound.load_parameters, bound.targets.points, bound.targets.tolerances)
 
         best: tuple[tuple[int, float], Evaluation] | None = None
         iterations = 0
@@ -144,9 +153,11 @@ class Predictor:
                     "starts": len(starts), "coarse_samples": problems["coarse"].N if problems["coarse"] else 0,
                     "best_start": ev.solver["start"], "wall_time_s": time.perf_counter() - t_start,
                     "build_time_s": build_s, "objective": opts.objective, "objective_value": ev.objective_value,
-                    "hessian": opts.hessian, "control_points": opts.control_points},
+                    "hessian": opts.hessian, "control_points": opts.control_points,
+                    "warm_start": problems["warm"].spec.warm if problems["warm"] is not None else ""},
             initial_guess={"total_J": guess.energy.total_J, "objective_value": guess.objective_value,
-                           "feasible": not guess.violated, "violated": guess.violated},
+                           "feasible": not guess.violated, "violated": guess.violated,
+                           "torque_overload": overload},
         )
         result.state = ev.solver.pop("state", None)
         if assessment:
@@ -170,16 +181,18 @@ class Predictor:
         return state
 
     def _problems(self, bound: BoundTask, warm: bool, duals: bool = False,
-                  preview: bool = False) -> dict[str, NLP | None]:
+                  preview: bool = False, far: bool = False) -> dict[str, NLP | None]:
         """The NLPs a solve needs: for a warm start the full grid, from the previous solve's state where it fits
-        (duals; with a preview, the coarse grid from that state first) or polishing its control points with a
-        small barrier; the coarse and full grids for a cold start and for every multistart beyond the first."""
+        (duals, with the larger first barrier if `far`; with a preview, the coarse grid from that state first) or
+        polishing its control points with a small barrier; the coarse and full grids for a cold start and for
+        every multistart beyond the first."""
         opts, model = bound.task.options, bound.model
         n_samples = len(bound.task.times)
         coarse_n = opts.coarse_samples if 3 <= opts.coarse_samples < n_samples else 0
         cold = not warm or opts.multistart > 1
-        return {"warm": nlp_for(model, self._spec(bound, n_samples, "duals" if duals else "polish")) if warm else None,
-                "warm_coarse": nlp_for(model, self._spec(bound, coarse_n, "duals")) if duals and preview and coarse_n
+        mode = "duals_far" if far else "duals"
+        return {"warm": nlp_for(model, self._spec(bound, n_samples, mode if duals else "polish")) if warm else None,
+                "warm_coarse": nlp_for(model, self._spec(bound, coarse_n, mode)) if duals and preview and coarse_n
                 else None,
                 "full": nlp_for(model, self._spec(bound, n_samples)) if cold else None,
                 "coarse": nlp_for(model, self._spec(bound, coarse_n)) if coarse_n and cold else None}

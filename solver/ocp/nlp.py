@@ -37,9 +37,13 @@ from ..params import layout, values
 from .kernels import sample_kernels
 from .spec import ProblemSpec
 
-__all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS"]
+__all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS", "WARM_MU"]
 
 CP_MARGIN = 0.5         # rad: control points may lie this far outside the joint limits (samples may not)
+# the barrier a warm start from a previous solve's state begins with: "duals" after a change that leaves the old
+# motion near feasible (a moved target: the grip is corrected first), "duals_far" where the old motion is well
+# beyond the torque limits under the new loads (predictor.WARM_OVERLOAD); docs/performance.md
+WARM_MU = {"duals": 1e-3, "duals_far": 1e-1}
 
 
 def _threads() -> int:
@@ -238,8 +242,8 @@ class NLP:
         }
         if spec.warm == "polish":
             opts["ipopt"].update(mu_init=1e-6, bound_push=1e-9, bound_frac=1e-9)
-        elif spec.warm == "duals":           # the research note's warm-start settings (iterations by mu_init, push)
-            opts["ipopt"].update(warm_start_init_point="yes", mu_init=1e-3, warm_start_bound_push=1e-3,
+        elif spec.warm in WARM_MU:          # the research note's warm-start settings (iterations by mu_init, push)
+            opts["ipopt"].update(warm_start_init_point="yes", mu_init=WARM_MU[spec.warm], warm_start_bound_push=1e-3,
                                  warm_start_bound_frac=1e-3, warm_start_slack_bound_push=1e-3,
                                  warm_start_slack_bound_frac=1e-3, warm_start_mult_bound_push=1e-3)
         if spec.hessian == "exact":

@@ -22,7 +22,8 @@ class ProblemSpec:
     hessian: str
     max_iterations: int
     # "" a cold solve; "polish": from a previous optimum's control points, a tiny barrier keeps IPOPT close to it;
-    # "duals": from a previous solve's primal and dual state (warm_start_init_point), after a design change
+    # "duals": from a previous solve's primal and dual state (warm_start_init_point), after a design change;
+    # "duals_far": the same with a larger first barrier, where the old motion is well beyond the new torque limits
     warm: str = ""
 
     def but(self, **changes: Any) -> ProblemSpec:
