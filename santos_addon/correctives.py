@@ -18,6 +18,8 @@ Frames: the root frame at q = 0 (m, rad), as bodymesh.py.
 """
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -263,8 +265,35 @@ def _checkpoints(c: Channel) -> list[float]:
     return out
 
 
+_made: OrderedDict[str, tuple[Corrective, ...]] = OrderedDict()
+KEEP = 4                  # the shapes of this many bodies are kept (a rig rebuilt for its body reuses them)
+
+
+def _key(bm: BodyMesh, rm: RigMap) -> str:
+    """What the shapes are made from: the mesh, its weights and the rig's bones and DOFs, as a digest."""
+    h = hashlib.sha256()
+    for a in (bm.vertices, bm.weights, bm.face_sizes, bm.face_vertices):
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(repr((bm.bones, rm.grip_bone, [(b.name, b.parent, b.head.tolist(), b.tail.tolist(), b.rest.tolist())
+                                             for b in rm.bones], rm.channels)).encode())
+    return h.hexdigest()
+
+
 def correctives(bm: BodyMesh, rm: RigMap) -> tuple[Corrective, ...]:
-    """The corrective shapes of body mesh `bm` on rig `rm`, every DOF of the rig."""
+    """The corrective shapes of body mesh `bm` on rig `rm`, every DOF of the rig (made once per body: the last
+    KEEP are kept)."""
+    key = _key(bm, rm)
+    if key in _made:
+        _made.move_to_end(key)
+        return _made[key]
+    shapes = _correctives(bm, rm)
+    _made[key] = shapes
+    while len(_made) > KEEP:
+        _made.popitem(last=False)
+    return shapes
+
+
+def _correctives(bm: BodyMesh, rm: RigMap) -> tuple[Corrective, ...]:
     mesh = _Mesh(bm, rm)
     out: list[Corrective] = []
     for c in rm.channels:

@@ -114,3 +114,14 @@ def test_corrective_shapes_unfold_every_dof_and_vanish_at_rest(data, tmp_path, s
             if flipped.any():
                 folds[(c.joint, round(float(np.degrees(q))))] = int(flipped.sum())
     assert not folds, folds
+
+
+def test_corrective_shapes_are_made_once_per_body(data, tmp_path):
+    """A rig rebuilt for the same body reuses its shapes; another body gets its own."""
+    from santos_ergonomics.santos_addon import correctives as cm
+    rm = load_rigmap(rig_file_for(Body.from_spec("male-50"), tmp_path))
+    first = cm.correctives(body_mesh(rm, data), rm)
+    assert cm.correctives(body_mesh(rm, data), rm) is first               # the mesh made again: the same shapes
+    other_rm = load_rigmap(rig_file_for(Body.from_spec("female-50"), tmp_path))
+    other = cm.correctives(body_mesh(other_rm, data), other_rm)
+    assert other is not first and cm.correctives(body_mesh(other_rm, data), other_rm) is other
