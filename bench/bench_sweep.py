@@ -29,7 +29,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def sweep_doc() -> dict:
-    return {"schema": "santos-sweep/1", "name": "bench_curl", "task": str(ROOT / "solver/examples/biceps_curl_1kg.json"),
+    return {"schema": "santos-sweep/1", "name": "bench_curl",
+            "task": str(ROOT / "solver/examples/biceps_curl_1kg.json"),
             "bodies": ["female-5", "female-50", "male-50", "male-95"], "axes": {"loads[0].mass": [1, 2, 3, 4]}}
 
 
@@ -52,6 +53,10 @@ for case in sweep.cases:
 print(json.dumps({"wall": time.perf_counter() - t0, "span": time.perf_counter() - t1, "iterations": its, "ok": ok,
                   "cases": len(sweep.cases)}))
 """
+
+
+def label(workers: int) -> str:
+    return f"{workers} worker(s)" if workers else "one process, in turn"
 
 
 def sequential(spec: Path) -> dict:
@@ -92,7 +97,7 @@ def main() -> int:
         for w in (0, *args.workers):
             r = one_run(spec, w) if w else sequential(spec)
             runs.append(r)
-            what = f"{w} worker(s)" if w else "one process, in turn"
+            what = label(w)
             print(f"run {k + 1}, {what}: {r['cases']} cases ({r['ok']} ok), wall {r['wall']:.1f} s "
                   f"({60 * r['cases'] / r['wall']:.1f} cases/min), solving span {r['span']:.1f} s "
                   f"({60 * r['cases'] / r['span']:.1f} cases/min), "
@@ -105,7 +110,8 @@ def main() -> int:
         span = statistics.median(r["span"] for r in mine)
         n = mine[0]["cases"]
         rate[w] = 60 * n / span
-        print(f"{f'{w} worker(s)' if w else 'one process, in turn'}: median wall {wall:.1f} s = {60 * n / wall:.1f} cases/min; median solving span "
+        what = label(w)
+        print(f"{what}: median wall {wall:.1f} s = {60 * n / wall:.1f} cases/min; median solving span "
               f"{span:.1f} s = {rate[w]:.1f} cases/min" + (f" ({rate[w] / w:.1f} per worker)" if w else ""))
     if 1 in rate and len(rate) > 2:
         top = max(rate)

@@ -99,9 +99,18 @@ class _Mesh:
             self.core |= (bm.weights[:, self.bones.index(b.name)] >= OWN) & far
 
     def normals(self, X: np.ndarray, faces: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """Area-weighted normals (unnormalised) of `faces` of positions X: the cross product of the diagonals."""
-        F = self.faces[faces]
-        return _cross(X[F[:, 2]] - X[F[:, 0]], X[F[:, 3]] - X[F[:, 1]])
+        """Area-weighted normals (unnormalised) of `faces` of positions X."""
+        return _face_normals(X, self.faces[faces])
+
+
+def _face_normals(X: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Area-weighted normals (unnormalised) of faces F (k, 4) of positions X: the cross product of the diagonals."""
+    return _cross(X[F[:, 2]] - X[F[:, 0]], X[F[:, 3]] - X[F[:, 1]])
+
+
+def _turned_over(normals: np.ndarray, expected: np.ndarray) -> np.ndarray:
+    """Which faces point against their expected normals."""
+    return np.einsum("fi,fi->f", normals, expected) < 0
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -154,15 +163,17 @@ def expected_normals(mesh: _Mesh, rm: RigMap, c: Channel, q: float, wm: np.ndarr
     """The rest normals of `faces` (indices) turned by the rotation their vertices' weights blend: the polar part
     of (1 - w) I + w R(axis, q), which is the turn about the same axis by atan2(w sin q, 1 - w + w cos q)."""
     a = rm.bone(c.bone).rest[:, c.axis]
-    theta = c.sign * q
-    fw = wm[mesh.faces[faces]].mean(axis=1)
-    phi = np.arctan2(fw * np.sin(theta), 1 - fw + fw * np.cos(theta))
-    return _rotated(mesh.n_rest[faces], a, phi)
+    return _rotated(mesh.n_rest[faces], a, _blend_angles(wm[mesh.faces[faces]].mean(axis=1), c.sign * q))
+
+
+def _blend_angles(fw: np.ndarray, theta: float) -> np.ndarray:
+    """The turn (rad) of the polar part of (1 - w) I + w R(axis, theta): atan2(w sin theta, 1 - w + w cos theta)."""
+    return np.arctan2(fw * np.sin(theta), 1 - fw + fw * np.cos(theta))
 
 
 def flipped_faces(mesh: _Mesh, X: np.ndarray, faces: np.ndarray, expected: np.ndarray) -> np.ndarray:
     """Which of `faces` (indices) of positions X are turned inside out: their normal against the expected one."""
-    return np.einsum("fi,fi->f", mesh.normals(X, faces), expected) < 0
+    return _turned_over(mesh.normals(X, faces), expected)
 
 
 def _turned(V: np.ndarray, head: np.ndarray, axis: np.ndarray, phi: np.ndarray) -> np.ndarray:
@@ -170,10 +181,22 @@ def _turned(V: np.ndarray, head: np.ndarray, axis: np.ndarray, phi: np.ndarray) 
     return head + _rotated(V - head, axis, phi)
 
 
+def _split(P: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vectors P (n, 3) as their parts along unit `axis`, across it, and about it (axis x P): what a turn about
+    the axis keeps, scales by cos and scales by sin."""
+    along = (P @ axis)[:, None] * axis
+    return along, P - along, _cross(axis, P)
+
+
+def _combine(parts: tuple[np.ndarray, np.ndarray, np.ndarray], phi: np.ndarray) -> np.ndarray:
+    """The vectors of _split's `parts` each turned by its angle phi (n,), rad (Rodrigues)."""
+    along, across, about = parts
+    return along + across * np.cos(phi)[:, None] + about * np.sin(phi)[:, None]
+
+
 def _rotated(P: np.ndarray, axis: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """Vectors P (n, 3) each rotated about unit `axis` by its angle phi (n,), rad (Rodrigues)."""
-    cos, sin = np.cos(phi)[:, None], np.sin(phi)[:, None]
-    return P * cos + _cross(axis, P) * sin + (P @ axis)[:, None] * axis * (1 - cos)
+    """Vectors P (n, 3) each rotated about unit `axis` by its angle phi (n,), rad."""
+    return _combine(_split(P, axis), phi)
 
 
 class _FoldCheck:
@@ -185,25 +208,16 @@ class _FoldCheck:
         b = rm.bone(c.bone)
         a = b.rest[:, c.axis]
         used, local = np.unique(mesh.faces[faces], return_inverse=True)
-        self.faces = local.reshape(-1, 4)
-        P = mesh.V[used] - b.head
-        along = (P @ a)[:, None] * a
-        self.p = (b.head + along, P - along, _cross(a, P))
-        n = mesh.n_rest[faces]
-        along = (n @ a)[:, None] * a
-        self.n = (along, n - along, _cross(a, n))
+        self.faces, self.head = local.reshape(-1, 4), b.head
+        self.p, self.n = _split(mesh.V[used] - b.head, a), _split(mesh.n_rest[faces], a)
         self.w, self.fw, self.sign = wm[used], wm[mesh.faces[faces]].mean(axis=1), c.sign
 
     def __call__(self, q: float) -> bool:
         """True if no face turns inside out at angle q (rad)."""
         theta = self.sign * q
-        phi = dq_angles(self.w, theta)[:, None]
-        X = self.p[0] + self.p[1] * np.cos(phi) + self.p[2] * np.sin(phi)
-        psi = np.arctan2(self.fw * np.sin(theta), 1 - self.fw + self.fw * np.cos(theta))[:, None]
-        expected = self.n[0] + self.n[1] * np.cos(psi) + self.n[2] * np.sin(psi)
-        F = self.faces
-        normals = _cross(X[F[:, 2]] - X[F[:, 0]], X[F[:, 3]] - X[F[:, 1]])
-        return not (np.einsum("fi,fi->f", normals, expected) < 0).any()
+        X = self.head + _combine(self.p, dq_angles(self.w, theta))
+        expected = _combine(self.n, _blend_angles(self.fw, theta))
+        return not _turned_over(_face_normals(X, self.faces), expected).any()
 
 
 def _unfold(mesh: _Mesh, rm: RigMap, c: Channel, X: np.ndarray, rest: np.ndarray, phi: np.ndarray,
@@ -211,9 +225,9 @@ def _unfold(mesh: _Mesh, rm: RigMap, c: Channel, X: np.ndarray, rest: np.ndarray
     """X with the skin around the folded ones of `faces` relaxed until none of them is turned over, or None.
     (`faces`: those with blended skin, which skinning can fold, and their neighbours; of their vertices, only the
     `movable` ones move; `rest`: the rest positions with the shapes already on, which X is turned from by the
-    angles phi.) Within a radius of the folded faces, widened until it works: first the angles by which the vertices turn are
-    smoothed over the mesh (spreading the crease's turn over more skin), and where that is not enough, the posed
-    positions themselves."""
+    angles phi.) Within a radius of the folded faces, widened until it works: first the angles by which the
+    vertices turn are smoothed over the mesh (spreading the crease's turn over more skin), and where that is not
+    enough, the posed positions themselves."""
     b = rm.bone(c.bone)
     head, axis = b.head, b.rest[:, c.axis]
     seeds = np.unique(mesh.faces[faces[folded]])

@@ -54,8 +54,8 @@ class Channel:
     sign: float
     torque_pos: float       # N m
     torque_neg: float       # N m
-    lower: float = -math.pi  # rad: the joint's range
-    upper: float = math.pi
+    lower: float            # rad: the joint's range
+    upper: float
 
 
 @dataclass(frozen=True)

@@ -39,8 +39,8 @@ Progress = Callable[[dict], Any]
 Preview = Callable[["Result"], Any]
 
 
-# A warm start whose old motion needs more than this share above a torque limit under the new loads (0.1: 10 %)
-# starts with the larger barrier (ocp/nlp.py WARM_MU): 25 kg curl, load +20 %: 484 -> 173 iterations, the same
+# A warm start whose old motion, under the new loads, has a |tau| / tau_max above this (10 % beyond a limit)
+# starts with the larger barrier (ocp/nlp.py WARM_MU): 25 kg curl, load +20 %: 657 -> 258 iterations, the same
 # optimum; a moved target (1-3 % over) and the light tasks keep the small one (docs/performance.md)
 WARM_OVERLOAD = 1.1
 

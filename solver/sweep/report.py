@@ -225,7 +225,8 @@ def _accommodation_map(sweep: Sweep, folder: Path, records: dict, plt: Any) -> P
         ax.set_ylabel(p1)
         fig.colorbar(im, ax=ax, label="bodies accommodated (%)")
         held = ", ".join(f"{p} = {_cell(v)}" for (p, _), v in zip(sweep.axes[2:], others))
-        title = f"{sweep.name}: share of the {len(sweep.body_names)} bodies accommodated" + (f"\n({held})" if held else "")
+        title = f"{sweep.name}: share of the {len(sweep.body_names)} bodies accommodated"
+        title += f"\n({held})" if held else ""
     else:
         bodies = sweep.body_names
         grid = [[math.nan] * len(sweep.points) for _ in bodies]

@@ -222,7 +222,10 @@ def run_sweep(sweep: Sweep, out: Path, scheduler: str | None = None, workers: in
             values = ", ".join(f"{p}={_short(v)}" for p, v in zip(sweep.axis_names, c.values))
             msg = (f"[{len(records) + len(lost)}/{len(sweep.cases)}] {values} {line}; ok {counts['ok']}, failed "
                    f"{counts['failed'] + len(lost)}, left {left}, eta {_duration(eta)}")
-            (bar.write(msg, file=sys.stderr) if not bar.disable else log(msg))
+            if bar.disable:
+                log(msg)
+            else:
+                bar.write(msg, file=sys.stderr)
     except _Stop as e:
         stopped = e.signum
         log(f"stopped by {e}: {len(records)} finished cases are kept in {out / 'cases'}; run the sweep again to "

@@ -61,7 +61,8 @@ class Accommodation:
             raise SweepError(f"accommodation.strength_band must be 'green' or 'yellow', got {json.dumps(band)}")
         l5s1 = d.get("l5s1_below", "action limit")
         if l5s1 not in ("action limit", "upper limit"):
-            raise SweepError(f"accommodation.l5s1_below must be 'action limit' or 'upper limit', got {json.dumps(l5s1)}")
+            raise SweepError("accommodation.l5s1_below must be 'action limit' or 'upper limit', got "
+                             f"{json.dumps(l5s1)}")
         level = d.get("max_rula_action_level", 2)
         if isinstance(level, bool) or not isinstance(level, int) or not 1 <= level <= 4:
             raise SweepError(f"accommodation.max_rula_action_level must be 1..4, got {json.dumps(level)}")
@@ -317,7 +318,8 @@ def _axes(raw: Any, base: dict, combine: str) -> tuple[tuple[str, tuple], ...]:
             raise SweepError(f"axis {path!r} has no values")
         canon = [json.dumps(v, sort_keys=True) for v in values]
         if len(set(canon)) != len(canon):
-            raise SweepError(f"axis {path!r} lists a value twice: {', '.join(sorted({c for c in canon if canon.count(c) > 1}))}")
+            twice = sorted({c for c in canon if canon.count(c) > 1})
+            raise SweepError(f"axis {path!r} lists a value twice: {', '.join(twice)}")
         for v in values:
             _check_value(path, v, base)
         axes.append((path, tuple(values)))
