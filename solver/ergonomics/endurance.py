@@ -56,8 +56,10 @@ def _step_3cc(MA: np.ndarray, MR: np.ndarray, MF: np.ndarray, tl: Any, dt: float
               LD: float, LR: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One explicit Euler step of Xia & Frey-Law 2008 under target load tl: the controller C moves resting units
     into activity (at rate LD, limited by what rests) until MA meets tl, or relaxes the excess (rate LR)."""
-    C = np.where(MA < tl, np.where(MR > tl - MA, LD * (tl - MA), LD * MR), LR * (tl - MA))
-    return MA + dt * (C - F * MA), MR + dt * (R * MF - C), MF + dt * (F * MA - R * MF)
+    gap = tl - MA
+    C = np.where(gap > 0, LD * np.minimum(gap, MR), LR * gap)
+    FA, RF = F * MA, R * MF
+    return MA + dt * (C - FA), MR + dt * (RF - C), MF + dt * (FA - RF)
 
 
 def three_compartment(target: np.ndarray, dt: float, F: np.ndarray, R: np.ndarray, LD: float = 10.0,
