@@ -13,6 +13,7 @@ naming the field, UnreachableError with the distance.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -73,8 +74,11 @@ def model_for(task: Task) -> Model:
     return load_model(task.rig_path())
 
 
-def bind(task: Task, model: Model | None = None, *, check_reach: bool = True) -> BoundTask:
-    """Check `task` against `model` (default: model_for(task)) and resolve it."""
+def bind(task: Task, model: Model | None = None, *, check_reach: bool = True,
+         near: tuple[np.ndarray, np.ndarray] | None = None) -> BoundTask:
+    """Check `task` against `model` (default: model_for(task)) and resolve it. near: a previous motion (times in
+    s, postures (samples, n) in rad), a warm re-solve's, whose postures at the targets' times start the reach
+    check: a few steps from there instead of searches from spread-out postures."""
     if model is None:
         model = model_for(task)
     loads = solver_loads(model, task)
@@ -85,7 +89,11 @@ def bind(task: Task, model: Model | None = None, *, check_reach: bool = True) ->
         for t, p, tol, label in zip(targets.times, targets.points, targets.tolerances, targets.labels):
             if t < 1e-9 and np.linalg.norm(grip0 - p) > tol:
                 raise TaskError(f"initial_posture puts the grip {np.linalg.norm(grip0 - p):.3f} m from {label}")
-    reach = tuple(reach_postures(model, targets)) if check_reach else None
+    hints = None
+    if near is not None:
+        times, q = near
+        hints = [np.array([np.interp(t, times, q[:, j]) for j in range(model.n_dof)]) for t in targets.times]
+    reach = tuple(reach_postures(model, targets, hints)) if check_reach else None
     return BoundTask(task=task, model=model, loads=loads, targets=targets, q_init=q_init, reach=reach)
 
 
@@ -157,13 +165,14 @@ def targets_of(task: Task) -> Targets:
                    tuple(labels[i] for i in order), np.asarray(wp)[order])
 
 
-def reach_postures(model: Model, targets: Targets) -> list[np.ndarray]:
-    """Postures reaching each target; raises UnreachableError with the distance for the first one out of reach."""
+def reach_postures(model: Model, targets: Targets, hints: Sequence[np.ndarray] | None = None) -> list[np.ndarray]:
+    """Postures reaching each target, each searched first from its hint (if given), then from the previous
+    target's posture; raises UnreachableError with the distance for the first one out of reach."""
     from .ik import closest_reach          # scipy.optimize: only where a reach is checked
     postures = []
     start: list[np.ndarray] = []
-    for label, p, tol in zip(targets.labels, targets.points, targets.tolerances):
-        dist, q = closest_reach(model, p, start)
+    for i, (label, p, tol) in enumerate(zip(targets.labels, targets.points, targets.tolerances)):
+        dist, q = closest_reach(model, p, ([hints[i]] if hints is not None else []) + start)
         if dist > tol:
             who = f" for the {model.body_name} body" if model.body_name else ""
             raise UnreachableError(

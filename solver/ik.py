@@ -8,6 +8,7 @@ as the predictor.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -19,7 +20,7 @@ from .kinematics import end_effector_position, frames_sx, jacobian
 from .model import Model
 from .params import layout, symbolic, values
 
-__all__ = ["closest_reach", "posture_for", "holding_posture"]
+__all__ = ["closest_reach", "posture_for", "holding_posture", "Hold"]
 
 
 def _solve(model: Model, target: np.ndarray, start: np.ndarray, reg: float, q_ref: np.ndarray) -> np.ndarray:
@@ -74,7 +75,15 @@ ELASTIC_PRICE = 100.0     # objective units per unit of normalised torque overlo
 OVERLOAD = 1e-6           # normalised overload above which a posture cannot hold the loads
 
 
-def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elastic: bool) -> SolverPool:
+# IPOPT settings for a holding solve that starts from a neighbouring station's solution and multipliers (a path's
+# next sample): little barrier and little push off the bounds, so it starts where the neighbour ended
+WARM_HOLD = {"warm_start_init_point": "yes", "mu_init": 1e-5, "warm_start_bound_push": 1e-6,
+             "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-6, "warm_start_slack_bound_frac": 1e-6,
+             "warm_start_mult_bound_push": 1e-6}
+
+
+def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elastic: bool,
+                    warm: bool = False) -> SolverPool:
     """IPOPT on x = q (hard torque limits) or, elastic, x = [q, s] with the torque limits relaxed by s >= 0
     (fractions of tau_pos, tau_neg) at a price: that problem is always feasible, and an exact penalty: where the
     loads can be held, its solution has s = 0 and is the least-effort posture of the hard problem. The model's
@@ -98,39 +107,61 @@ def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elasti
             x, f, g = ca.vertcat(q, s), f + ELASTIC_PRICE * ca.sum1(s), ca.vertcat(reach, tau / tpos - s, tau / tneg + s)
         else:
             x, g = q, ca.vertcat(reach, tau)
-        return SolverPool(lambda: ca.nlpsol(
-            "holding", "ipopt", {"x": x, "p": ca.vertcat(par, body), "f": f, "g": g},
-            {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": HOLD_ITERATIONS, "tol": 1e-6}}))
-    return cached(layout(model).key, ("holding", structure, elastic), build)
+        ipopt = {"print_level": 0, "sb": "yes", "max_iter": HOLD_ITERATIONS, "tol": 1e-6, **(WARM_HOLD if warm else {})}
+        return SolverPool(lambda: ca.nlpsol("holding", "ipopt", {"x": x, "p": ca.vertcat(par, body), "f": f, "g": g},
+                                            {"print_time": False, "ipopt": ipopt}))
+    return cached(layout(model).key, ("holding", structure, elastic, warm), build)
+
+
+class Hold(NamedTuple):
+    """A holding solve's answer: the posture (rad), whether it holds the loads within the torque limits, whether
+    IPOPT converged, the solution it ended at (elastic?, x, lam_x, lam_g), from which a neighbouring station's
+    solve may start (holding_posture's `follow`), and the IPOPT iterations it took."""
+
+    q: np.ndarray
+    held: bool
+    converged: bool
+    solution: tuple[bool, np.ndarray, np.ndarray, np.ndarray]
+    iterations: int
 
 
 def holding_posture(model: Model, target: Sequence[float], tolerance: float, structure: tuple[tuple[int, str], ...],
                     load_params: np.ndarray, start: np.ndarray, q_ref: np.ndarray | None = None,
-                    elastic_first: bool = False) -> tuple[np.ndarray, bool, bool]:
+                    elastic_first: bool = False, follow: Hold | None = None) -> Hold:
     """The posture that holds the loads still with the least static effort sum (tau / tau_max)^2, with the grip
     within `tolerance` of `target` and the torques within their limits. Where the loads are beyond the model's
     static strength, the posture that exceeds the torque limits least (sum of the overloads as fractions of the
-    limits) instead. Returns (posture, held, converged): held is False for a least-overload posture, converged
-    False if neither problem converged (the posture is then only IPOPT's last iterate). elastic_first: skip the
-    hard problem (for a station next to one whose loads could not be held: the hard problem would only spend its
-    iteration limit finding that out again)."""
+    limits) instead. held is False for a least-overload posture, converged False if neither problem converged
+    (the posture is then only IPOPT's last iterate). elastic_first: skip the hard problem (for a station next to
+    one whose loads could not be held: the hard problem would only spend its iteration limit finding that out
+    again). follow: a converged neighbouring station's Hold (a path's previous sample, a few mm away): the solve
+    of its kind starts from its solution and multipliers with a small barrier (WARM_HOLD), instead of `start`."""
     n = model.n_dof
     q_ref = model.neutral if q_ref is None else q_ref
     p = np.r_[np.asarray(target, float), 1.0 / tolerance ** 2, np.asarray(load_params).T.ravel(), q_ref, values(model)]
     bounds = {"lbx": model.lower, "ubx": model.upper, "lbg": np.r_[-np.inf, -model.torque_neg],
               "ubg": np.r_[1.0, model.torque_pos]}
     q0 = np.clip(start, model.lower, model.upper)
+    warm = follow.solution if follow is not None and follow.converged else None
+    iterations = 0
+
+    def run(elastic: bool, x0: np.ndarray, box: dict) -> tuple[bool, tuple]:
+        nonlocal iterations
+        use = warm is not None and warm[0] == elastic
+        start = {"x0": warm[1], "lam_x0": warm[2], "lam_g0": warm[3]} if use else {"x0": x0}
+        with _holding_solver(model, structure, elastic, use).checkout() as solver:
+            sol = solver(p=p, **start, **box)
+            stats = solver.stats()
+        iterations += int(stats["iter_count"])
+        return bool(stats["success"]), (elastic, *(np.array(sol[k]).ravel() for k in ("x", "lam_x", "lam_g")))
+
     if not elastic_first:
-        with _holding_solver(model, structure, False).checkout() as hard:
-            sol = hard(x0=q0, p=p, **bounds)
-            held = bool(hard.stats()["success"])
+        held, solution = run(False, q0, bounds)
         if held:
-            return np.array(sol["x"]).ravel(), True, True
+            return Hold(solution[1], True, True, solution, iterations)
     # infeasible, slow or stuck: the elastic problem tells whether the loads can be held at all
-    with _holding_solver(model, structure, True).checkout() as elastic:
-        sol = elastic(x0=np.r_[q0, np.zeros(n)], p=p, lbx=np.r_[model.lower, np.zeros(n)],
-                      ubx=np.r_[model.upper, np.full(n, np.inf)],
-                      lbg=np.r_[-np.inf, np.full(n, -np.inf), -np.ones(n)], ubg=np.r_[1.0, np.ones(n), np.full(n, np.inf)])
-        converged = bool(elastic.stats()["success"])
-    x = np.array(sol["x"]).ravel()
-    return x[:n], converged and float(x[n:].max()) <= OVERLOAD, converged
+    converged, solution = run(True, np.r_[q0, np.zeros(n)], {
+        "lbx": np.r_[model.lower, np.zeros(n)], "ubx": np.r_[model.upper, np.full(n, np.inf)],
+        "lbg": np.r_[-np.inf, np.full(n, -np.inf), -np.ones(n)], "ubg": np.r_[1.0, np.ones(n), np.full(n, np.inf)]})
+    x = solution[1]
+    return Hold(x[:n], converged and float(x[n:].max()) <= OVERLOAD, converged, solution, iterations)

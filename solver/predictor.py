@@ -40,9 +40,11 @@ Preview = Callable[["Result"], Any]
 
 
 # A warm start whose old motion, under the new loads, has a |tau| / tau_max above this (10 % beyond a limit)
-# starts with the larger barrier (ocp/nlp.py WARM_MU): 25 kg curl, load +20 %: 657 -> 258 iterations, the same
-# optimum; a moved target (1-3 % over) and the light tasks keep the small one (docs/performance.md)
-WARM_OVERLOAD = 1.1
+# starts with the larger barrier (ocp/nlp.py FAR_MU): 25 kg curl, load +20 %: 657 -> 258 iterations, the same
+# optimum; a moved target (1-3 % over) and the light tasks keep the small one. A cold solve's coarse grid starts
+# with it where the loads are beyond the body's static strength at a start-guess station: 500 N pull 290 + 49 ->
+# 180 + 49 iterations, the same optimum (docs/performance.md)
+FAR_OVERLOAD = 1.1
 
 
 class PredictionError(RuntimeError):
@@ -75,7 +77,7 @@ class Predictor:
             return
         nlp_for(model, state.full.spec.but(warm="duals"))
         if state.coarse is not None:
-            nlp_for(model, state.coarse.spec.but(warm="duals"))
+            nlp_for(model, state.coarse.spec.but(warm="preview"))
 
     def cancel(self) -> None:
         """Stop the running solve at its next IPOPT iteration (callable from any thread); predict() then raises
@@ -107,26 +109,31 @@ class Predictor:
     def _predict(self, task: Task | BoundTask, progress: Progress | None, warm_start: Any,
                  assessment: bool, preview: Preview | None = None) -> Result:
         t_start = time.perf_counter()
-        bound = task if isinstance(task, BoundTask) else bind(task, self.model)
+        # a warm re-solve checks the reach from the previous motion's postures (a few steps instead of searches)
+        near = (warm_start.times, warm_start.q) if isinstance(warm_start, Result) and warm_start.q is not None \
+            and len(warm_start.times) > 1 else None
+        bound = task if isinstance(task, BoundTask) else bind(task, self.model, near=near)
         if bound.reach is None:
-            bound = bind(bound.task, bound.model)
+            bound = bind(bound.task, bound.model, near=near)
         task, model, opts = bound.task, bound.model, bound.task.options
         self._last_model = model
         spline = BSpline(task.duration, opts.control_points)
         times = task.times
 
         duals = self._duals(bound, warm_start)
+        beyond = False                      # a cold start's loads beyond the body's static strength at a station
         if warm_start is not None:
             P0 = warm_start_points(warm_start, spline, times, model.n_dof, opts.rest_to_rest)
             if duals is not None:
                 P0 = onto_targets(bound, spline, P0)
         else:
-            P0 = cold_start(bound, spline)
+            P0, beyond = cold_start(bound, spline)
         guess = evaluate(bound, spline, P0)
         starts = perturbed_starts(bound, P0)
-        # the old motion far beyond the new torque limits (a heavier load on a task at its limits): a larger barrier
+        # the start far beyond the torque limits (a heavier load on an old motion at its limits, or loads beyond the
+        # body's static strength): a larger first barrier
         overload = float(np.max(np.abs(guess.tau) / model.torque_limit(guess.tau)))
-        far = duals is not None and overload > WARM_OVERLOAD
+        far = overload > FAR_OVERLOAD if duals is not None else beyond
 
         t_build = time.perf_counter()
         problems = self._problems(bound, warm_start is not None, duals is not None, preview is not None, far)
@@ -154,7 +161,8 @@ class Predictor:
                     "best_start": ev.solver["start"], "wall_time_s": time.perf_counter() - t_start,
                     "build_time_s": build_s, "objective": opts.objective, "objective_value": ev.objective_value,
                     "hessian": opts.hessian, "control_points": opts.control_points,
-                    "warm_start": problems["warm"].spec.warm if problems["warm"] is not None else ""},
+                    "warm_start": problems["warm"].spec.warm if problems["warm"] is not None else "",
+                    "coarse_start": problems["coarse"].spec.warm if problems["coarse"] is not None else ""},
             initial_guess={"total_J": guess.energy.total_J, "objective_value": guess.objective_value,
                            "feasible": not guess.violated, "violated": guess.violated,
                            "torque_overload": overload},
@@ -185,17 +193,19 @@ class Predictor:
         """The NLPs a solve needs: for a warm start the full grid, from the previous solve's state where it fits
         (duals, with the larger first barrier if `far`; with a preview, the coarse grid from that state first) or
         polishing its control points with a small barrier; the coarse and full grids for a cold start and for
-        every multistart beyond the first."""
+        every multistart beyond the first, the coarse one with the larger first barrier if `far`."""
         opts, model = bound.task.options, bound.model
         n_samples = len(bound.task.times)
         coarse_n = opts.coarse_samples if 3 <= opts.coarse_samples < n_samples else 0
         cold = not warm or opts.multistart > 1
         mode = "duals_far" if far else "duals"
         return {"warm": nlp_for(model, self._spec(bound, n_samples, mode if duals else "polish")) if warm else None,
-                "warm_coarse": nlp_for(model, self._spec(bound, coarse_n, mode)) if duals and preview and coarse_n
+                "warm_coarse": nlp_for(model, self._spec(bound, coarse_n, "preview_far" if far else "preview"))
+                if duals and preview and coarse_n
                 else None,
                 "full": nlp_for(model, self._spec(bound, n_samples)) if cold else None,
-                "coarse": nlp_for(model, self._spec(bound, coarse_n)) if coarse_n and cold else None}
+                "coarse": nlp_for(model, self._spec(bound, coarse_n, "far" if far else "")) if coarse_n and cold
+                else None}
 
     def _preview_of(self, bound: BoundTask, spline: BSpline, guess: Evaluation, preview: Preview | None,
                     t_start: float) -> Callable[[np.ndarray, dict], bool] | None:

@@ -306,7 +306,8 @@ def test_a_predictor_cancels_only_its_own_solve(model):
 def test_a_warm_start_far_beyond_the_new_torque_limits_starts_with_a_larger_barrier():
     """A heavier load on a task at its strength limits leaves the old motion well beyond the new torque limits:
     the warm re-solve then starts with the larger barrier (nlp.WARM_MU "duals_far") and converges; a moved target
-    keeps the small one."""
+    keeps the small one. A cold solve whose start is beyond the limits starts its coarse grid with it; a light
+    task does not."""
     import copy
     from solver import Predictor
     from solver.task import Task
@@ -326,3 +327,12 @@ def test_a_warm_start_far_beyond_the_new_torque_limits_starts_with_a_larger_barr
     r = p.predict(Task.from_dict(moved), assessment=False, warm_start=first)
     assert r.data["initial_guess"]["torque_overload"] < 1.1 and r.solver["warm_start"] == "duals"
     assert r.success
+    # cold with a coarse grid (21 samples): loads she can hold statically keep the small first barrier, even where
+    # the start guess is beyond her limits between its stations; loads beyond her static strength take the larger
+    fine = {**d, "time_step": 0.05}
+    r = p.predict(Task.from_dict(fine), assessment=False)
+    assert r.data["initial_guess"]["torque_overload"] > 1.1 and r.solver["coarse_start"] == ""
+    assert r.success and r.solver["coarse_samples"] == 11
+    fine["loads"] = [{"link": 21, "point": "grip", "force": [400.0, 0.0, 0.0]}]
+    r = p.predict(Task.from_dict(fine), assessment=False)
+    assert r.solver["coarse_start"] == "far" and r.solver["coarse_samples"] == 11

@@ -211,6 +211,33 @@ def test_path_and_via_point(model):
     assert np.linalg.norm(hand - line, axis=1).max() <= 0.01 + 1e-6
 
 
+def test_warm_resolve_after_the_path_moved_follows_the_new_path(model):
+    """Live design edits a path: the warm re-solve first moves the grip onto the moved path (damped steps, each
+    sample's target aimed inside its tolerance; a target at every sample is more than the spline can meet
+    exactly, and exact undamped steps grew without bound), then converges to a motion along the new path."""
+    from solver.ocp.guess import onto_targets
+
+    def path_task(dy: float) -> Task:
+        a, b = [0.30, 0.0 + dy, 0.30], [0.35, 0.25 + dy, 0.25]
+        return Task.from_dict(small_task(path={"times": [0.0, 1.0], "points": [a, b], "tolerance": 0.005},
+                                         waypoints=[{"time": 0.0, "position": a}, {"time": 1.0, "position": b}]))
+
+    first = predict(path_task(0.0), model)
+    assert first.success
+    moved = path_task(0.02)
+    bound = bind(moved, model)
+    spline = BSpline(moved.duration, moved.options.control_points)
+    P = onto_targets(bound, spline, first.control_points)
+    grip = end_effector_position(model, spline.basis(bound.targets.times) @ P).reshape(-1, 3)
+    assert np.linalg.norm(grip - bound.targets.points, axis=1).max() <= 0.005
+    assert np.abs(P - first.control_points).max() < 1.0                       # rad: bounded (it was 1e7 rad)
+    again = predict(moved, model, warm_start=first)
+    assert again.success
+    assert_constraints_hold(model, moved, again)
+    hand = np.asarray(again.hand["path"])
+    assert np.linalg.norm(hand - moved.path.at(again.times), axis=1).max() <= 0.005 + 1e-6
+
+
 def test_effort_objective_fixed_start_and_multistart(model):
     fixed = predict(Task.from_dict(small_task()), model)
     q0 = fixed.q[0]
@@ -289,7 +316,7 @@ def test_holding_posture_holds_light_loads_and_minimises_overload_of_heavy_ones(
                                       ((0.60, 0.10, 0.30), Load(link=21, point=tuple(model.end_effector),
                                                                 force=(500.0, 0.0, 0.0)), False)):
         _, q_ik = closest_reach(model, target)
-        q, held, converged = holding_posture(model, target, 1e-3, ((21, load.frame),), load_parameters([load]), q_ik)
+        q, held, converged, *_ = holding_posture(model, target, 1e-3, ((21, load.frame),), load_parameters([load]), q_ik)
         assert converged and held is expect_held
         assert np.linalg.norm(end_effector_position(model, q) - target) < 1e-3 + 1e-6
         assert np.all(q >= model.lower - 1e-7) and np.all(q <= model.upper + 1e-7)      # IPOPT relaxes bounds by 1e-8
@@ -297,6 +324,28 @@ def test_holding_posture_holds_light_loads_and_minimises_overload_of_heavy_ones(
             assert overload(q, [load]) < 1e-6
         else:
             assert 0 < overload(q, [load]) < 0.5 * overload(q_ik, [load])
+
+
+def test_a_path_sample_holding_solve_starts_from_its_neighbours_solution(model):
+    """Along a path the start guess solves a holding posture at every sample, each from the previous sample's
+    solution and multipliers: the same posture as a solve from the previous posture alone, in fewer iterations,
+    for loads that can be held and for loads that cannot."""
+    from solver.dynamics import load_parameters
+    from solver.ik import closest_reach, holding_posture
+
+    for a, load in (((0.40, -0.15, 0.30), Load(link=21, point=tuple(model.end_effector), mass=1.0)),
+                    ((0.60, 0.10, 0.30), Load(link=21, point=tuple(model.end_effector), force=(500.0, 0.0, 0.0)))):
+        structure, lp = ((21, load.frame),), load_parameters([load])
+        _, q_ik = closest_reach(model, a)
+        first = holding_posture(model, a, 5e-3, structure, lp, q_ik)
+        b = np.add(a, (0.004, 0.003, -0.002))                                 # the next sample, 5 mm on
+        beyond = not first.held
+        cold = holding_posture(model, b, 5e-3, structure, lp, first.q, elastic_first=beyond)
+        warm = holding_posture(model, b, 5e-3, structure, lp, first.q, elastic_first=beyond, follow=first)
+        assert cold.converged and warm.converged and warm.held is cold.held
+        assert np.abs(warm.q - cold.q).max() < 1e-3
+        assert np.linalg.norm(end_effector_position(model, warm.q) - b) < 5e-3 + 1e-6
+        assert warm.iterations < cold.iterations
 
 
 def test_the_solver_state_travels_in_the_result_file(model, results, tmp_path):

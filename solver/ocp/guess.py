@@ -9,7 +9,7 @@ import numpy as np
 
 from ..bind import BoundTask
 from ..bspline import BSpline
-from ..ik import holding_posture, posture_for
+from ..ik import Hold, holding_posture, posture_for
 from ..kinematics import end_effector_position, jacobian
 from ..result import Result
 from ..task import TaskError
@@ -19,37 +19,50 @@ __all__ = ["GUESS_ANCHORS", "cold_start", "warm_start_points", "pinned", "pertur
 GUESS_ANCHORS = 6      # start-guess postures per task duration between consecutive hand targets
 
 
-def _stations(bound: BoundTask) -> list[tuple[float, np.ndarray, float, np.ndarray, bool]]:
-    """(time, hand position, tolerance, IK start, exact?) at each hand target and at points on the straight line
-    between consecutive targets (GUESS_ANCHORS per task duration)."""
+def _stations(bound: BoundTask) -> list[tuple[float, np.ndarray, float, np.ndarray, bool, bool]]:
+    """(time, hand position, tolerance, IK start, exact?, a path sample following the station before?) at each
+    hand target and at points on the straight line between consecutive targets (GUESS_ANCHORS per task
+    duration)."""
     targets, reach, duration = bound.targets, bound.reach, bound.task.duration
     stations = []
     for i, (t, p, tol, q_reach) in enumerate(zip(targets.times, targets.points, targets.tolerances, reach)):
-        stations.append((t, p, tol, q_reach, True))
+        # a path's sample right after the path's previous one (no station between them): a few mm on
+        follows = i > 0 and not targets.waypoint[i] and not targets.waypoint[i - 1] and \
+            stations[-1][0] == targets.times[i - 1]
+        stations.append((t, p, tol, q_reach, True, follows))
         if i + 1 < len(targets.times):
             t1, p1, q1 = targets.times[i + 1], targets.points[i + 1], reach[i + 1]
             k = int(round((t1 - t) / (duration / GUESS_ANCHORS)))
             for j in range(1, k):
                 s = j / k
-                stations.append((t + s * (t1 - t), p + s * (p1 - p), 0.01, q_reach + s * (q1 - q_reach), False))
+                stations.append((t + s * (t1 - t), p + s * (p1 - p), 0.01, q_reach + s * (q1 - q_reach), False, False))
     return stations
 
 
-def cold_start(bound: BoundTask, spline: BSpline) -> np.ndarray:
-    """Control points of the start: postures that hold the loads with the least static effort, at each hand
-    target and at points on the straight line between consecutive targets, joined in time by the spline, which
-    passes exactly through the targets' postures. A fixed initial posture is kept."""
+def cold_start(bound: BoundTask, spline: BSpline) -> tuple[np.ndarray, bool]:
+    """Control points of the start, and whether the loads were beyond the body's static strength at some station
+    (its posture there then exceeds the torque limits least). The postures hold the loads with the least static
+    effort, at each hand target and at points on the straight line between consecutive targets, joined in time by
+    the spline, which passes exactly through the targets' postures. A fixed initial posture is kept. Along a path
+    (a target at every sample) each holding solve starts from the previous sample's solution and multipliers:
+    8.4 s -> 1.9 s of holding solves for a 3 s path task (docs/performance.md)."""
     model, task, q_init = bound.model, bound.task, bound.q_init
     anchors: list[tuple[float, np.ndarray, bool]] = []
     beyond = False                         # the last station's loads proved beyond strength: elastic problem first
-    for t, p, tol, q_reach, exact in _stations(bound):
+    any_beyond = False
+    last: Hold | None = None               # the last station's solve, if it was the path's previous sample
+    for t, p, tol, q_reach, exact, on_path in _stations(bound):
         if q_init is not None and t < 1e-9:
             anchors.append((0.0, q_init, True))
+            last = None
             continue
-        q, held, converged = holding_posture(model, p, tol, bound.structure, bound.load_parameters,
-                                             anchors[-1][1] if anchors else q_reach, elastic_first=beyond)
-        beyond = converged and not held
-        anchors.append((float(t), q if converged else posture_for(model, p, q_reach), exact))
+        hold = holding_posture(model, p, tol, bound.structure, bound.load_parameters,
+                               anchors[-1][1] if anchors else q_reach, elastic_first=beyond,
+                               follow=last if on_path else None)
+        beyond = hold.converged and not hold.held
+        any_beyond |= beyond
+        last = hold
+        anchors.append((float(t), hold.q if hold.converged else posture_for(model, p, q_reach), exact))
     if q_init is not None and anchors[0][0] > 1e-9:
         anchors.insert(0, (0.0, q_init, True))
     times = task.times
@@ -64,7 +77,7 @@ def cold_start(bound: BoundTask, spline: BSpline) -> np.ndarray:
                        exact_values=np.vstack([qs[0], ex_q[keep], qs[-1]]))
     else:
         P = spline.fit(times, qs, exact_t=ex_t, exact_values=ex_q)
-    return pinned(P, q_init, task.options.rest_to_rest)
+    return pinned(P, q_init, task.options.rest_to_rest), any_beyond
 
 
 def pinned(P: np.ndarray, q_init: np.ndarray | None, rest: bool) -> np.ndarray:
@@ -106,11 +119,23 @@ def warm_start_points(warm_start: Any, spline: BSpline, times: np.ndarray, n_dof
     return P
 
 
-def onto_targets(bound: BoundTask, spline: BSpline, P: np.ndarray, steps: int = 2) -> np.ndarray:
-    """Control points moved the least (in the least-squares sense) so that the grip meets the bound task's targets:
-    Gauss-Newton steps on the grip positions at the target times, keeping the rest ties and a fixed start
-    posture. For a warm start after a target moved: IPOPT then starts feasible for the hand."""
+AIM = 0.5          # onto_targets aims a path sample's grip this fraction of its tolerance inside the tolerance ball
+DAMPING = 1e-6     # onto_targets' Levenberg-Marquardt damping, relative to the squared norm of the grip Jacobian
+
+
+def onto_targets(bound: BoundTask, spline: BSpline, P: np.ndarray) -> np.ndarray:
+    """Control points moved little so that the grip meets the bound task's targets: Gauss-Newton steps on the grip
+    positions at the target times, keeping the rest ties and a fixed start posture, a step halved while it would
+    leave the worst target farther out. For a warm start after a target moved or a path was edited: IPOPT then
+    starts feasible for the hand.
+
+    Waypoints alone give a few equations in many unknowns: two exact steps of least change. A path puts a target
+    at every sample, more than a spline of few control points can meet exactly: undamped and aimed at the points
+    themselves, the steps grew without bound there (a warm re-solve then failed). So with a path the steps are
+    damped (DAMPING), up to six, and each of its samples is aimed at the nearest point AIM of its tolerance inside
+    (samples already that close are left alone)."""
     model, opts, targets = bound.model, bound.task.options, bound.targets
+    steps, damping = (2, 0.0) if targets.waypoint.all() else (6, DAMPING)
     ncp, n = P.shape
     B = spline.basis(targets.times)                                   # (targets, ncp)
     eye = np.eye(n)
@@ -124,15 +149,34 @@ def onto_targets(bound: BoundTask, spline: BSpline, P: np.ndarray, steps: int = 
         row = np.zeros((n, ncp * n))
         row[:, :n] = eye
         ties.append(row)
+    aim = np.where(targets.waypoint, 0.0, AIM * targets.tolerances)
+
+    def misses(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(grip offsets to the targets (targets, 3), m; how far each grip is beyond its aim, m)."""
+        r = targets.points - end_effector_position(model, B @ P).reshape(-1, 3)
+        return r, np.linalg.norm(r, axis=1) - aim
+
     P = P.copy()
+    r, beyond = misses(P)
     for _ in range(steps):
-        q = B @ P
-        grip = end_effector_position(model, q).reshape(-1, 3)
-        r = (targets.points - grip).ravel()
-        if np.abs(r).max() < 1e-9:
+        if beyond.max() <= 1e-9:
             break
-        A = np.vstack([jacobian(model, qk, n, model.end_effector)[:3] @ np.kron(B[k], eye) for k, qk in enumerate(q)])
-        M = np.vstack([A] + ties)
-        rhs = np.r_[r, np.zeros(M.shape[0] - A.shape[0])]
-        P = P + np.linalg.lstsq(M, rhs, rcond=None)[0].reshape(ncp, n)
-    return P
+        scale = np.clip(beyond, 0.0, None) / np.maximum(beyond + aim, 1e-12)     # the part of each offset to close
+        A = np.vstack([jacobian(model, qk, n, model.end_effector)[:3] @ np.kron(B[k], eye)
+                       for k, qk in enumerate(B @ P)])
+        size = np.linalg.norm(A, 2)
+        rows = [A] + [1e3 * size * t for t in ties]          # the ties, weighted to hold (to rounding)
+        if damping:
+            rows.append(np.sqrt(damping) * size * np.eye(A.shape[1]))
+        M = np.vstack(rows)
+        rhs = np.r_[(r * scale[:, None]).ravel(), np.zeros(M.shape[0] - A.shape[0])]
+        step = np.linalg.lstsq(M, rhs, rcond=None)[0].reshape(ncp, n)
+        for _ in range(4):
+            r_new, beyond_new = misses(P + step)
+            if beyond_new.max() < beyond.max():
+                break
+            step = step / 2
+        else:
+            break
+        P, r, beyond = P + step, r_new, beyond_new
+    return pinned(P, bound.q_init, opts.rest_to_rest)

@@ -40,10 +40,19 @@ from .spec import ProblemSpec
 __all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS", "WARM_MU"]
 
 CP_MARGIN = 0.5         # rad: control points may lie this far outside the joint limits (samples may not)
+MU = 0.01               # IPOPT's first barrier for a cold solve
+FAR_MU = 0.1            # ... from a start far beyond the torque limits: a cold start whose loads are beyond the
+                        # body's static strength, a warm one overloaded by more than predictor.FAR_OVERLOAD
 # the barrier a warm start from a previous solve's state begins with: "duals" after a change that leaves the old
 # motion near feasible (a moved target: the grip is corrected first), "duals_far" where the old motion is well
-# beyond the torque limits under the new loads (predictor.WARM_OVERLOAD); docs/performance.md
-WARM_MU = {"duals": 1e-3, "duals_far": 1e-1}
+# beyond the torque limits under the new loads; the same for a warm re-solve's coarse preview ("preview",
+# "preview_far"); docs/performance.md
+WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": FAR_MU}
+# the preview lets IPOPT adapt its barrier each iteration (mu_strategy adaptive): previews of the paper's examples
+# 0.28-1.42 s against 0.33-1.53 s in the same run, up to 3x faster on the heavy tasks' moved targets. The full
+# grid keeps the monotone barrier, which the same benchmark found better there (docs/performance.md)
+ADAPTIVE = {"preview", "preview_far"}
+PARALLEL_TARGETS = 8    # hand targets from which their kernels run on all cores (a path: one per sample)
 
 
 def _threads() -> int:
@@ -179,6 +188,8 @@ class NLP:
         """The NLP in MX: g, f and their exact derivatives from the mapped kernels."""
         k, n, N, nt, nw, m = self.kernels, self.n, self.N, self.nt, self.nw, self.m
         par = ("thread", THREADS) if THREADS > 1 else ()       # per-sample kernels run on all cores
+        # the hand-target kernels too where a path puts a target at every sample (a few waypoints: serial)
+        par_t = par if nt >= PARALLEL_TARGETS else ()
         sample_map, target_q_map = _dm(self.sample_map), _dm(self.target_q_map)
         q_map, rest_map = _dm(self.q_map), _dm(self.rest_map)
         X = ca.MX.sym("x", self.nx)
@@ -190,11 +201,11 @@ class NLP:
         heat = p[n_loads + n_targets + self.n_body:]                  # h+, h- (n each)
         w = ca.reshape(sample_map @ X, nw, N)
         q_targets = ca.reshape(target_q_map @ X, n, nt)
-        dist = k.hand_jac.map(nt)(q_targets, targets, body)[0] if nt else ca.MX(1, 0)
+        dist = k.hand_jac.map(nt, *par_t)(q_targets, targets, body)[0] if nt else ca.MX(1, 0)
         g = ca.vertcat(ca.vec(k.node_val.map(N, *par)(w, loads, body)), dist.T, q_map @ X, rest_map @ X)
         node_jac, node_hess, hand_hess = (k.fast(name, self._found) for name in ("node_jac", "node_hess", "hand_hess"))
         rows, rows_jac = node_jac.map(N, *par)(w, loads, body)
-        dist_j, dist_grad = k.hand_jac.map(nt)(q_targets, targets, body) if nt else (ca.MX(1, 0), ca.MX(1, 0))
+        dist_j, dist_grad = k.hand_jac.map(nt, *par_t)(q_targets, targets, body) if nt else (ca.MX(1, 0), ca.MX(1, 0))
         g_with_jac = ca.vertcat(ca.vec(rows), dist_j.T, q_map @ X, rest_map @ X)
         jac = ca.vertcat(_blockdiag(rows_jac, nw) @ sample_map,
                          _blockdiag(dist_grad, n) @ target_q_map if nt else ca.MX(0, self.nx), q_map, rest_map)
@@ -212,7 +223,7 @@ class NLP:
         sample_hessians = node_hess.map(N, *par)(w, loads, mu, lam_f * ca.DM(self.weights).T, body)
         H = sample_map.T @ _blockdiag(sample_hessians, nw) @ sample_map
         if nt:
-            target_hessians = hand_hess.map(nt)(q_targets, targets, lam_g[m * N:m * N + nt].T, body)
+            target_hessians = hand_hess.map(nt, *par_t)(q_targets, targets, lam_g[m * N:m * N + nt].T, body)
             H = H + target_q_map.T @ _blockdiag(target_hessians, n) @ target_q_map
         self._X, self._p, self._f, self._g = X, p, f, g
         self.g_fun = ca.Function("g", [X, p], [g])
@@ -230,7 +241,8 @@ class NLP:
             "iteration_callback": callback,
             "ipopt": {
                 "print_level": 0, "sb": "yes", "tol": 1e-6, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-4,
-                "acceptable_constr_viol_tol": 1e-5, "mu_strategy": "monotone", "mu_init": 0.01,
+                "acceptable_constr_viol_tol": 1e-5, "mu_strategy": "monotone",
+                "mu_init": FAR_MU if spec.warm == "far" else MU,
                 "hessian_approximation": spec.hessian, "max_iter": spec.max_iterations,
                 # MUMPS without its own permutation and scaling: IPOPT's linear algebra per iteration 24-27 ms ->
                 # 15-16 ms on the paper's examples, the same optima (docs/performance.md)
@@ -246,6 +258,8 @@ class NLP:
             opts["ipopt"].update(warm_start_init_point="yes", mu_init=WARM_MU[spec.warm], warm_start_bound_push=1e-3,
                                  warm_start_bound_frac=1e-3, warm_start_slack_bound_push=1e-3,
                                  warm_start_slack_bound_frac=1e-3, warm_start_mult_bound_push=1e-3)
+            if spec.warm in ADAPTIVE:
+                opts["ipopt"]["mu_strategy"] = "adaptive"
         if spec.hessian == "exact":
             opts["hess_lag"] = self.hess_fun
         return opts

@@ -21,9 +21,11 @@ class ProblemSpec:
     rest: bool
     hessian: str
     max_iterations: int
-    # "" a cold solve; "polish": from a previous optimum's control points, a tiny barrier keeps IPOPT close to it;
+    # "" a cold solve; "far": a cold solve from a start far beyond the torque limits (a larger first barrier);
+    # "polish": from a previous optimum's control points, a tiny barrier keeps IPOPT close to it;
     # "duals": from a previous solve's primal and dual state (warm_start_init_point), after a design change;
-    # "duals_far": the same with a larger first barrier, where the old motion is well beyond the new torque limits
+    # "duals_far": the same with a larger first barrier, where the old motion is well beyond the new torque limits;
+    # "preview", "preview_far": the same for a warm re-solve's coarse preview, with an adaptive barrier
     warm: str = ""
 
     def but(self, **changes: Any) -> ProblemSpec:
