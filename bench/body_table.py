@@ -3,7 +3,7 @@
 percent capable against the body's own sex, RULA maximum, peak L5/S1 compression, solve time, and where a task is
 beyond a body's strength, the limits that fail. Each body and task in a fresh process (cold start included).
 
-    python bench/body_table.py [--markdown]
+    python bench/body_table.py
 
 Prints the README's table (README.md, "A family of bodies"). Not a test: tests/test_bodies.py checks rows of it.
 """
