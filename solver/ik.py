@@ -72,6 +72,11 @@ def posture_for(model: Model, target: Sequence[float], start: np.ndarray, q_ref:
 
 HOLD_ITERATIONS = 150     # a holding solve that has not converged by then is checked for overload
 ELASTIC_PRICE = 100.0     # objective units per unit of normalised torque overload (an exact penalty: > the multipliers)
+# the grip within this fraction of the tolerance of the target along each root axis: a box inside the tolerance
+# ball, as three rows linear in the grip. The ball as one row |grip - target|^2 / tol^2 <= 1 (1e6 m^-2 for a 1 mm
+# tolerance) made IPOPT overshoot: the 5th-percentile woman's first curl posture took 134 iterations on one CPU
+# and hit the limit on another, so her predicted motion depended on the machine (docs/performance.md)
+BOX = 1.0 / np.sqrt(3.0)
 OVERLOAD = 1e-6           # normalised overload above which a posture cannot hold the loads
 
 
@@ -93,7 +98,7 @@ def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elasti
         n, nl = model.n_dof, len(structure)
         q, s = ca.SX.sym("q", n), ca.SX.sym("s", n)
         par = ca.SX.sym("p", 4 + LOAD_PARAMS * nl + n)
-        target, inv_tol2 = par[:3], par[3]
+        target, inv_tol = par[:3], par[3]
         L = ca.reshape(par[4:4 + LOAD_PARAMS * nl], LOAD_PARAMS, nl)
         q_ref = par[4 + LOAD_PARAMS * nl:]
         zero = ca.SX.zeros(n)
@@ -102,7 +107,7 @@ def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elasti
         T = frames_sx(view, q)[-1]
         grip = T[:3, :3] @ view.end_effector + T[:3, 3]
         f = ca.sumsqr(tau / (0.5 * (tpos + tneg))) + 1e-3 * ca.sumsqr(q - q_ref)
-        reach = ca.sumsqr(grip - target) * inv_tol2
+        reach = (grip - target) * inv_tol
         if elastic:
             x, f, g = ca.vertcat(q, s), f + ELASTIC_PRICE * ca.sum1(s), ca.vertcat(reach, tau / tpos - s, tau / tneg + s)
         else:
@@ -129,7 +134,7 @@ def holding_posture(model: Model, target: Sequence[float], tolerance: float, str
                     load_params: np.ndarray, start: np.ndarray, q_ref: np.ndarray | None = None,
                     elastic_first: bool = False, follow: Hold | None = None) -> Hold:
     """The posture that holds the loads still with the least static effort sum (tau / tau_max)^2, with the grip
-    within `tolerance` of `target` and the torques within their limits. Where the loads are beyond the model's
+    within `tolerance` of `target` (m; within BOX of it along each root axis) and the torques within their limits. Where the loads are beyond the model's
     static strength, the posture that exceeds the torque limits least (sum of the overloads as fractions of the
     limits) instead. held is False for a least-overload posture, converged False if neither problem converged
     (the posture is then only IPOPT's last iterate). elastic_first: skip the hard problem (for a station next to
@@ -138,9 +143,10 @@ def holding_posture(model: Model, target: Sequence[float], tolerance: float, str
     of its kind starts from its solution and multipliers with a small barrier (WARM_HOLD), instead of `start`."""
     n = model.n_dof
     q_ref = model.neutral if q_ref is None else q_ref
-    p = np.r_[np.asarray(target, float), 1.0 / tolerance ** 2, np.asarray(load_params).T.ravel(), q_ref, values(model)]
-    bounds = {"lbx": model.lower, "ubx": model.upper, "lbg": np.r_[-np.inf, -model.torque_neg],
-              "ubg": np.r_[1.0, model.torque_pos]}
+    p = np.r_[np.asarray(target, float), 1.0 / tolerance, np.asarray(load_params).T.ravel(), q_ref, values(model)]
+    box = np.full(3, BOX)
+    bounds = {"lbx": model.lower, "ubx": model.upper, "lbg": np.r_[-box, -model.torque_neg],
+              "ubg": np.r_[box, model.torque_pos]}
     q0 = np.clip(start, model.lower, model.upper)
     warm = follow.solution if follow is not None and follow.converged else None
     iterations = 0
@@ -162,6 +168,6 @@ def holding_posture(model: Model, target: Sequence[float], tolerance: float, str
     # infeasible, slow or stuck: the elastic problem tells whether the loads can be held at all
     converged, solution = run(True, np.r_[q0, np.zeros(n)], {
         "lbx": np.r_[model.lower, np.zeros(n)], "ubx": np.r_[model.upper, np.full(n, np.inf)],
-        "lbg": np.r_[-np.inf, np.full(n, -np.inf), -np.ones(n)], "ubg": np.r_[1.0, np.ones(n), np.full(n, np.inf)]})
+        "lbg": np.r_[-box, np.full(n, -np.inf), -np.ones(n)], "ubg": np.r_[box, np.ones(n), np.full(n, np.inf)]})
     x = solution[1]
     return Hold(x[:n], converged and float(x[n:].max()) <= OVERLOAD, converged, solution, iterations)

@@ -326,6 +326,25 @@ def test_holding_posture_holds_light_loads_and_minimises_overload_of_heavy_ones(
             assert 0 < overload(q, [load]) < 0.5 * overload(q_ik, [load])
 
 
+def test_holding_postures_of_every_preset_body_converge_in_few_iterations():
+    """The grip's tolerance enters the holding problem as three rows linear in the grip (a box inside the ball):
+    as one quadratic row scaled by 1 / tol^2, the 5th-percentile woman's first posture of the 1 kg curl took 134
+    iterations here and hit the 150-iteration limit on a CPU without AVX-512, so her predicted motion (and its
+    L5/S1 peak, 656 against 744 N) depended on the machine."""
+    from solver.bodies import Body
+    from solver.ik import holding_posture
+    from solver.ocp.guess import _stations
+
+    base = Task.from_file(Path(__file__).resolve().parent.parent / "solver" / "examples" / "biceps_curl_1kg.json")
+    for body in ("female-5", "female-50", "female-95", "male-5", "male-50", "male-95"):
+        bound = bind(base.for_body(Body.from_spec(body)))
+        t, p, tol, q_reach, *_ = _stations(bound)[0]
+        hold = holding_posture(bound.model, p, tol, bound.structure, bound.load_parameters, q_reach)
+        assert hold.converged and hold.held, body
+        assert hold.iterations <= 60, (body, hold.iterations)
+        assert np.linalg.norm(end_effector_position(bound.model, hold.q) - p) <= tol + 1e-9
+
+
 def test_a_path_sample_holding_solve_starts_from_its_neighbours_solution(model):
     """Along a path the start guess solves a holding posture at every sample, each from the previous sample's
     solution and multipliers: the same posture as a solve from the previous posture alone, in fewer iterations,
