@@ -129,6 +129,15 @@ class Hold(NamedTuple):
     solution: tuple[bool, np.ndarray, np.ndarray, np.ndarray]
     iterations: int
 
+    @property
+    def overloaded(self) -> np.ndarray:
+        """Indexes of the joints whose torque limits the posture exceeds (a converged least-overload posture's
+        overloads above OVERLOAD); empty where the loads are held."""
+        elastic, x = self.solution[:2]
+        if self.held or not self.converged or not elastic:
+            return np.zeros(0, int)
+        return np.flatnonzero(x[len(self.q):] > OVERLOAD)
+
 
 def holding_posture(model: Model, target: Sequence[float], tolerance: float, structure: tuple[tuple[int, str], ...],
                     load_params: np.ndarray, start: np.ndarray, q_ref: np.ndarray | None = None,

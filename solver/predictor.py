@@ -121,7 +121,7 @@ class Predictor:
         times = task.times
 
         duals = self._duals(bound, warm_start)
-        beyond = False                      # a cold start's loads beyond the body's static strength at a station
+        beyond: tuple[str, ...] = ()         # joints a cold start's loads overload at a station (static strength)
         if warm_start is not None:
             P0 = warm_start_points(warm_start, spline, times, model.n_dof, opts.rest_to_rest)
             if duals is not None:
@@ -133,7 +133,7 @@ class Predictor:
         # the start far beyond the torque limits (a heavier load on an old motion at its limits, or loads beyond the
         # body's static strength): a larger first barrier
         overload = float(np.max(np.abs(guess.tau) / model.torque_limit(guess.tau)))
-        far = overload > FAR_OVERLOAD if duals is not None else beyond
+        far = overload > FAR_OVERLOAD if duals is not None else bool(beyond)
 
         t_build = time.perf_counter()
         problems = self._problems(bound, warm_start is not None, duals is not None, preview is not None, far)
@@ -165,7 +165,7 @@ class Predictor:
                     "coarse_start": problems["coarse"].spec.warm if problems["coarse"] is not None else ""},
             initial_guess={"total_J": guess.energy.total_J, "objective_value": guess.objective_value,
                            "feasible": not guess.violated, "violated": guess.violated,
-                           "torque_overload": overload},
+                           "torque_overload": overload, "beyond_static_strength": list(beyond)},
         )
         result.state = ev.solver.pop("state", None)
         if assessment:

@@ -83,13 +83,15 @@ class Result:
 
     def failure(self) -> tuple[str, str] | None:
         """Why a failed solve failed, for people: ("beyond strength", "beyond its strength: elbow_flexion, ...")
-        when torque limits could not be met, else ("infeasible", the violated constraints or IPOPT's status);
-        None for a successful one."""
+        when torque limits could not be met (those the last iterate exceeds; else, where its start guess found the
+        loads beyond the body's static strength at a hand position, the joints it found overloaded there), else
+        ("infeasible", the violated constraints or IPOPT's status); None for a successful one."""
         if self.success:
             return None
         violated = self.data["constraints"]["violated"]
         limits = sorted({v.split(" exceeded")[0].removeprefix("torque limit of ") for v in violated
-                         if v.startswith("torque limit")})
+                         if v.startswith("torque limit")}) or \
+            list(self.data.get("initial_guess", {}).get("beyond_static_strength", []))
         if limits:
             return "beyond strength", "beyond its strength: " + ", ".join(limits)
         detail = "; ".join(violated[:2]) or f"IPOPT ended with {self.solver.get('status', 'no solution')}"

@@ -345,6 +345,28 @@ def test_holding_postures_of_every_preset_body_converge_in_few_iterations():
         assert np.linalg.norm(end_effector_position(bound.model, hold.q) - p) <= tol + 1e-9
 
 
+def test_a_task_beyond_static_strength_names_the_overloaded_joints_whatever_limits_its_last_iterate_breaks():
+    """A 40 kg load for the 5th-percentile woman: the start guess finds no posture at a hand position that holds
+    it within her torque limits and records the joints it overloads there; a failed solve names the torque limits
+    its last iterate exceeds, or, where that iterate breaks other limits only, the joints of the start guess."""
+    heavy = {"schema": "santos-task/1", "name": "heavy", "duration": 0.6, "time_step": 0.1, "body": "female-5",
+             "waypoints": [{"time": 0.0, "position": [0.4, -0.15, 0.3]}, {"time": 0.6, "position": [0.3, 0.2, 0.3]}],
+             "loads": [{"link": 21, "point": "grip", "mass": 40.0}],
+             "options": {"control_points": 5, "coarse_samples": 0, "max_iterations": 60}}
+    r = predict(Task.from_dict(heavy), assessment=False)
+    static = r.data["initial_guess"]["beyond_static_strength"]
+    assert not r.success and static and static == sorted(static)
+    assert set(static) <= set(r.joint_names)
+    kind, reason = r.failure()
+    assert kind == "beyond strength" and reason.startswith("beyond its strength: ")
+    r.data["constraints"]["violated"] = ["joint limit of spine1_flexion exceeded by 2.000 deg"]
+    assert r.failure() == ("beyond strength", "beyond its strength: " + ", ".join(static))
+    r.data["initial_guess"]["beyond_static_strength"] = []
+    assert r.failure() == ("infeasible", "no feasible motion: joint limit of spine1_flexion exceeded by 2.000 deg")
+    light = predict(Task.from_dict(small_task(time_step=0.1, options={"coarse_samples": 0})), assessment=False)
+    assert light.success and light.data["initial_guess"]["beyond_static_strength"] == []
+
+
 def test_a_path_sample_holding_solve_starts_from_its_neighbours_solution(model):
     """Along a path the start guess solves a holding posture at every sample, each from the previous sample's
     solution and multipliers: the same posture as a solve from the previous posture alone, in fewer iterations,

@@ -39,9 +39,10 @@ def _stations(bound: BoundTask) -> list[tuple[float, np.ndarray, float, np.ndarr
     return stations
 
 
-def cold_start(bound: BoundTask, spline: BSpline) -> tuple[np.ndarray, bool]:
-    """Control points of the start, and whether the loads were beyond the body's static strength at some station
-    (its posture there then exceeds the torque limits least). The postures hold the loads with the least static
+def cold_start(bound: BoundTask, spline: BSpline) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Control points of the start, and the joints (names, sorted) whose torque limits the loads exceed at some
+    station, where they are beyond the body's static strength (its posture there then exceeds the torque limits
+    least); empty where every station holds them. The postures hold the loads with the least static
     effort, at each hand target and at points on the straight line between consecutive targets, joined in time by
     the spline, which passes exactly through the targets' postures. A fixed initial posture is kept. Along a path
     (a target at every sample) each holding solve starts from the previous sample's solution and multipliers:
@@ -49,7 +50,7 @@ def cold_start(bound: BoundTask, spline: BSpline) -> tuple[np.ndarray, bool]:
     model, task, q_init = bound.model, bound.task, bound.q_init
     anchors: list[tuple[float, np.ndarray, bool]] = []
     beyond = False                         # the last station's loads proved beyond strength: elastic problem first
-    any_beyond = False
+    overloaded: set[int] = set()
     last: Hold | None = None               # the last station's solve, if it was the path's previous sample
     for t, p, tol, q_reach, exact, on_path in _stations(bound):
         if q_init is not None and t < 1e-9:
@@ -60,7 +61,7 @@ def cold_start(bound: BoundTask, spline: BSpline) -> tuple[np.ndarray, bool]:
                                anchors[-1][1] if anchors else q_reach, elastic_first=beyond,
                                follow=last if on_path else None)
         beyond = hold.converged and not hold.held
-        any_beyond |= beyond
+        overloaded.update(int(j) for j in hold.overloaded)
         last = hold
         anchors.append((float(t), hold.q if hold.converged else posture_for(model, p, q_reach), exact))
     if q_init is not None and anchors[0][0] > 1e-9:
@@ -77,7 +78,7 @@ def cold_start(bound: BoundTask, spline: BSpline) -> tuple[np.ndarray, bool]:
                        exact_values=np.vstack([qs[0], ex_q[keep], qs[-1]]))
     else:
         P = spline.fit(times, qs, exact_t=ex_t, exact_values=ex_q)
-    return pinned(P, q_init, task.options.rest_to_rest), any_beyond
+    return pinned(P, q_init, task.options.rest_to_rest), tuple(sorted(model.joint_names[j] for j in overloaded))
 
 
 def pinned(P: np.ndarray, q_init: np.ndarray | None, rest: bool) -> np.ndarray:
