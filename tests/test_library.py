@@ -313,12 +313,12 @@ def test_a_warm_start_far_beyond_the_new_torque_limits_starts_with_a_larger_barr
     from solver.task import Task
     d = {"schema": "santos-task/1", "name": "heavy", "duration": 1.0, "time_step": 0.1, "body": "female-5",
          "waypoints": [{"time": 0.0, "position": [0.4, -0.15, 0.3]}, {"time": 1.0, "position": [0.3, 0.2, 0.3]}],
-         "loads": [{"link": 21, "point": "grip", "mass": 12.0}], "options": {"control_points": 6}}
+         "loads": [{"link": 21, "point": "grip", "mass": 13.0}], "options": {"control_points": 6}}
     p = Predictor()
     first = p.predict(Task.from_dict(d), assessment=False)
     assert first.success and max(first.data["peak_torque_ratio"]) > 0.99          # at a torque limit
     heavier = copy.deepcopy(d)
-    heavier["loads"][0]["mass"] = 14.4
+    heavier["loads"][0]["mass"] = 15.6
     r = p.predict(Task.from_dict(heavier), assessment=False, warm_start=first)
     assert r.data["initial_guess"]["torque_overload"] > 1.1 and r.solver["warm_start"] == "duals_far"
     assert r.success and r.total_J > first.total_J
