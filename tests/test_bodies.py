@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -264,6 +265,44 @@ def test_a_second_body_builds_no_casadi_function(monkeypatch):
     # and the counting sees a real build: a new load structure makes new functions
     predict(Task.from_dict({**task, "body": "female-5", "loads": [{"link": 18, "point": [0, 0.1, 0], "mass": 1}]}))
     assert built
+
+
+def _avx512() -> list[str]:
+    """The AVX-512 features numpy dispatches to on this CPU (empty where it has none)."""
+    from numpy.core._multiarray_umath import __cpu_features__
+    return [name for name, on in __cpu_features__.items() if on and name.startswith("AVX512")]
+
+
+PREDICT_CHILD = r"""
+import json, os, sys
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+sys.path.insert(0, sys.argv[1])
+from solver.bodies import Body
+from solver.predictor import predict
+from solver.task import Task
+task = Task.from_file(os.path.join(sys.argv[1], "solver", "examples", "biceps_curl_1kg.json"))
+r = predict(task.for_body(Body.from_spec(sys.argv[2])))
+print(json.dumps({"success": r.success, "J": r.total_J, "l5s1": r.ergonomics["l5s1"]["peak_N"]}))
+"""
+
+
+@pytest.mark.skipif(not _avx512(), reason="compares a CPU's AVX-512 kernels with its AVX2 ones: this CPU has none")
+def test_a_prediction_does_not_turn_on_the_cpus_vector_width():
+    """numpy and OpenBLAS choose their kernels by CPU, and AVX-512 ones round differently from AVX2 ones. While the
+    holding postures' grip row was the ball |grip - target|^2 / tol^2 <= 1, that rounding decided whether the
+    5th-percentile woman's first posture converged, and her 1 kg curl reached 208.66 J with an L5/S1 peak of 744 N
+    on this kind of CPU against 207.69 J and 656 N without AVX-512 (ik.BOX). The same prediction with numpy's
+    AVX-512 paths off and OpenBLAS on its Haswell kernels, in fresh processes."""
+    off = {"NPY_DISABLE_CPU_FEATURES": " ".join(_avx512()), "OPENBLAS_CORETYPE": "Haswell"}
+    runs = []
+    for extra in ({}, off):
+        out = subprocess.run([sys.executable, "-c", PREDICT_CHILD, str(ROOT), "female-5"], capture_output=True,
+                             text=True, check=True, env={**os.environ, **extra})
+        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    assert runs[0]["success"] and runs[1]["success"]
+    assert runs[0]["J"] == pytest.approx(runs[1]["J"], rel=1e-5)
+    assert runs[0]["l5s1"] == pytest.approx(runs[1]["l5s1"], rel=1e-4)
 
 
 def test_readme_bodies_table_is_current():
