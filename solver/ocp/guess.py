@@ -60,7 +60,7 @@ def cold_start(bound: BoundTask, spline: BSpline) -> tuple[np.ndarray, tuple[str
         hold = holding_posture(model, p, tol, bound.structure, bound.load_parameters,
                                anchors[-1][1] if anchors else q_reach, elastic_first=beyond,
                                follow=last if on_path else None)
-        beyond = hold.converged and not hold.held
+        beyond = hold.overloaded.size > 0
         overloaded.update(int(j) for j in hold.overloaded)
         last = hold
         anchors.append((float(t), hold.q if hold.converged else posture_for(model, p, q_reach), exact))
