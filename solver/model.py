@@ -304,23 +304,46 @@ def read_rig(path: str | Path | None = None) -> tuple[dict, Path, str]:
     """A rig file's parsed TOML document, its path and the sha256 of its bytes (default: rigs/santos21.toml).
     Raises RigError for a missing, unreadable or malformed file; parse_model validates the content."""
     p = Path(path) if path is not None else DEFAULT_RIG
+    raw = _rig_bytes(p)
+    return _rig_doc(raw, p), p, hashlib.sha256(raw).hexdigest()
+
+
+def _rig_bytes(p: Path) -> bytes:
     try:
-        raw = p.read_bytes()
+        return p.read_bytes()
     except FileNotFoundError:
         raise RigError(f"rig file not found: {p}") from None
     except OSError as e:
         raise RigError(f"cannot read rig file {p}: {e.strerror}") from None
+
+
+def _rig_doc(raw: bytes, p: Path) -> dict:
     try:
-        doc = tomllib.loads(raw.decode("utf-8"))
+        return tomllib.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
         raise RigError(f"{p}: not a valid TOML file: {e}") from None
-    return doc, p, hashlib.sha256(raw).hexdigest()
+
+
+_loaded: dict[tuple[str, str], Model] = {}     # (path, sha256 of its bytes) -> the Model parsed from them
+_LOADED_MAX = 16
 
 
 def load_model(path: str | Path | None = None) -> Model:
-    """Load and validate a rig file (default: rigs/santos21.toml). Raises RigError (a ValueError)."""
-    doc, p, sha = read_rig(path)
+    """Load and validate a rig file (default: rigs/santos21.toml). Raises RigError (a ValueError).
+
+    The file is read every time; a file whose bytes were parsed before (by their sha256) gives the same immutable
+    Model again, so a warm re-solve in a long-lived process does not parse its rig anew (15-20 ms)."""
+    p = Path(path) if path is not None else DEFAULT_RIG
+    raw = _rig_bytes(p)
+    sha = hashlib.sha256(raw).hexdigest()
+    found = _loaded.get((str(p), sha))
+    if found is not None:
+        return found
     try:
-        return parse_model(doc, p, sha)
+        model = parse_model(_rig_doc(raw, p), p, sha)
     except RigError as e:
         raise RigError(f"{p.name}: {e}") from None
+    if len(_loaded) >= _LOADED_MAX:
+        _loaded.clear()
+    _loaded[(str(p), sha)] = model
+    return model

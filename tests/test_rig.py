@@ -221,6 +221,23 @@ def test_file_errors(tmp_path):
     assert issubclass(RigError, ValueError)
 
 
+def test_a_rig_file_parsed_before_gives_the_same_model_until_its_bytes_change(tmp_path):
+    rig = tmp_path / "rig.toml"
+    rig.write_text(DEFAULT_RIG.read_text())
+    first = load_model(rig)
+    assert load_model(rig) is first                       # the same bytes: parsed once (a warm process)
+    rig.write_text(DEFAULT_RIG.read_text().replace("mass = 8.50", "mass = 9.50"))
+    edited = load_model(rig)
+    assert edited is not first and edited.sha256 != first.sha256
+    assert sum(l.mass for l in edited.links) == pytest.approx(sum(l.mass for l in first.links) + 1.0)
+    rig.write_text("schema = 'santos-rig/1'\n[model\n")    # a file that breaks after a good load still fails
+    with pytest.raises(RigError, match="rig.toml: not a valid TOML file"):
+        load_model(rig)
+    rig.unlink()
+    with pytest.raises(RigError, match="rig file not found"):
+        load_model(rig)
+
+
 def test_rig_hash_and_path(model):
     import hashlib
     assert model.sha256 == hashlib.sha256(DEFAULT_RIG.read_bytes()).hexdigest()

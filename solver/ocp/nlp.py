@@ -70,7 +70,7 @@ def _threads() -> int:
 THREADS = _threads()
 
 # (iteration, objective, infeasibility()) -> False to stop; set per solve, per thread. The infeasibility (the
-# largest bound or constraint violation) is computed only when called.
+# largest bound or constraint violation) is computed only when called, during the report's call.
 Report = Callable[[int, float, Callable[[], float]], bool]
 
 
@@ -98,7 +98,9 @@ def _blockdiag(M: ca.MX, width: int) -> ca.MX:
 class _SolveState:
     """One solve's progress: its report function and IPOPT iteration count."""
 
-    def __init__(self, report: Report | None) -> None:
+    def __init__(self, report: Callable[[int, float, Callable[[], tuple[np.ndarray, np.ndarray]]], bool] | None
+                 ) -> None:
+        """report: (iteration, objective, iterate() -> (x, g), valid during the call) -> False to stop."""
         self.report, self.iteration, self.stopped = report, 0, False
 
 
@@ -298,8 +300,9 @@ class NLP:
         x0 = np.clip(self.lifted(P0, load_p, values(model)), lbx, ubx)
         start = {"lam_x0": duals[0], "lam_g0": duals[1]} if duals is not None else {}
 
-        def on_iteration(it: int, f: float, x: np.ndarray, g: np.ndarray) -> bool:
+        def on_iteration(it: int, f: float, iterate: Callable[[], tuple[np.ndarray, np.ndarray]]) -> bool:
             def infeasibility() -> float:
+                x, g = iterate()
                 return float(np.max(np.r_[0.0, lbg - g, g - ubg, lbx - x, x - ubx]))
             return report(it, f, infeasibility) is not False
 
@@ -338,6 +341,7 @@ class _IterationCallback(ca.Callback):
         ca.Callback.__init__(self)
         self.sizes = {"f": 1, "x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "p": n_params, "lam_p": n_params}
         self.names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
+        self._index = {name: i for i, name in enumerate(self.names)}
         self.construct("santos_progress", {})
 
     def get_n_in(self) -> int:
@@ -360,8 +364,11 @@ class _IterationCallback(ca.Callback):
         if state is None or state.report is None:
             return [0]
         state.iteration += 1
-        x, f, g = (np.array(arg[self.names.index(k)]).ravel() for k in ("x", "f", "g"))
-        if not state.report(state.iteration, float(f[0]), x, g):
+        f = float(arg[self._index["f"]])
+
+        def iterate() -> tuple[np.ndarray, np.ndarray]:      # converted only if the report asks (0.3 ms a call)
+            return np.array(arg[self._index["x"]]).ravel(), np.array(arg[self._index["g"]]).ravel()
+        if not state.report(state.iteration, f, iterate):
             state.stopped = True
             return [1]
         return [0]
