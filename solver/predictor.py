@@ -173,10 +173,11 @@ class Predictor:
                                                task.assessment)
         return result
 
-    def _spec(self, bound: BoundTask, n_samples: int, warm: str = "") -> ProblemSpec:
+    def _spec(self, bound: BoundTask, n_samples: int, warm: str = "", start_only: bool = False) -> ProblemSpec:
         opts, task = bound.task.options, bound.task
         return ProblemSpec(opts.control_points, task.duration, n_samples, tuple(float(t) for t in bound.targets.times),
-                           bound.structure, opts.objective, opts.rest_to_rest, opts.hessian, opts.max_iterations, warm)
+                           bound.structure, opts.objective, opts.rest_to_rest, opts.hessian, opts.max_iterations, warm,
+                           start_only)
 
     def _duals(self, bound: BoundTask, warm_start: Any) -> SolverState | None:
         """A previous result's solver state, where its full-grid solve had the shape of this one (the same grid,
@@ -204,7 +205,8 @@ class Predictor:
                 if duals and preview and coarse_n
                 else None,
                 "full": nlp_for(model, self._spec(bound, n_samples)) if cold else None,
-                "coarse": nlp_for(model, self._spec(bound, coarse_n, "far" if far else "")) if coarse_n and cold
+                "coarse": nlp_for(model, self._spec(bound, coarse_n, "far" if far else "", start_only=True))
+                if coarse_n and cold
                 else None}
 
     def _preview_of(self, bound: BoundTask, spline: BSpline, guess: Evaluation, preview: Preview | None,

@@ -53,6 +53,12 @@ WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": F
 # grid keeps the monotone barrier, which the same benchmark found better there (docs/performance.md)
 ADAPTIVE = {"preview", "preview_far"}
 PARALLEL_TARGETS = 8    # hand targets from which their kernels run on all cores (a path: one per sample)
+# IPOPT's tolerance on its scaled optimality error for a grid whose solution is a result (feasibility stays at
+# constr_viol_tol 1e-6). At 1e-4 instead of 1e-6 the solve ends with its barrier stage at mu ~ 3e-5, where the error
+# is ~3e-5, instead of one more stage at mu ~ 2e-7 that takes 10-20 iterations for the last 0.01 J. A cold solve's
+# coarse grid (spec.start_only) keeps 1e-6, so the full grid starts where it did and follows the same iterates up
+# to that last stage: the same optima, to 0.013 J (docs/performance.md)
+TOL = 1e-4
 
 
 def _threads() -> int:
@@ -242,7 +248,7 @@ class NLP:
             "print_time": False,
             "iteration_callback": callback,
             "ipopt": {
-                "print_level": 0, "sb": "yes", "tol": 1e-6, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-4,
+                "print_level": 0, "sb": "yes", "tol": 1e-6 if spec.start_only else TOL, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-4,
                 "acceptable_constr_viol_tol": 1e-5, "mu_strategy": "monotone",
                 "mu_init": FAR_MU if spec.warm == "far" else MU,
                 "hessian_approximation": spec.hessian, "max_iter": spec.max_iterations,

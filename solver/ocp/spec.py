@@ -27,6 +27,9 @@ class ProblemSpec:
     # "duals_far": the same with a larger first barrier, where the old motion is well beyond the new torque limits;
     # "preview", "preview_far": the same for a warm re-solve's coarse preview, with an adaptive barrier
     warm: str = ""
+    # the grid's solution only starts another grid (a cold solve's coarse grid): solved to IPOPT's tight tolerance,
+    # so that the next grid starts where it always did; every other grid's solution is a result (nlp.TOL)
+    start_only: bool = False
 
     def but(self, **changes: Any) -> ProblemSpec:
         """This spec with some fields changed."""
@@ -45,7 +48,8 @@ class ProblemSpec:
                    target_times=tuple(float(t) for t in d["target_times"]),
                    structure=tuple((int(link), str(frame)) for link, frame in d["structure"]),
                    objective=str(d["objective"]), rest=bool(d["rest"]), hessian=str(d["hessian"]),
-                   max_iterations=int(d["max_iterations"]), warm=str(d.get("warm", "")))
+                   max_iterations=int(d["max_iterations"]), warm=str(d.get("warm", "")),
+                   start_only=bool(d.get("start_only", False)))
         if spec.n_samples < 2 or spec.n_control < 4 or not spec.duration > 0:
             raise ValueError("a problem needs at least 2 samples, 4 control points and a positive duration")
         return spec
