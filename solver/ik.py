@@ -143,13 +143,14 @@ def holding_posture(model: Model, target: Sequence[float], tolerance: float, str
                     load_params: np.ndarray, start: np.ndarray, q_ref: np.ndarray | None = None,
                     elastic_first: bool = False, follow: Hold | None = None) -> Hold:
     """The posture that holds the loads still with the least static effort sum (tau / tau_max)^2, with the grip
-    within `tolerance` of `target` (m; within BOX of it along each root axis) and the torques within their limits.
-    Where the loads are beyond the model's static strength, the posture that exceeds the torque limits least (sum
-    of the overloads as fractions of the limits) instead. held is False for a least-overload posture, converged False if neither problem converged
-    (the posture is then only IPOPT's last iterate). elastic_first: skip the hard problem (for a station next to
-    one whose loads could not be held: the hard problem would only spend its iteration limit finding that out
-    again). follow: a converged neighbouring station's Hold (a path's previous sample, a few mm away): the solve
-    of its kind starts from its solution and multipliers with a small barrier (WARM_HOLD), instead of `start`."""
+    within `tolerance` of `target` (m; within BOX * tolerance along each root axis) and the torques within their
+    limits. Where the loads are beyond the model's static strength, the posture that exceeds the torque limits
+    least (sum of the overloads as fractions of the limits) instead. held is False for a least-overload posture,
+    converged False if neither problem converged (the posture is then only IPOPT's last iterate). elastic_first:
+    skip the hard problem (for a station next to one whose loads could not be held: the hard problem would only
+    spend its iteration limit finding that out again). follow: a converged neighbouring station's Hold (a path's
+    previous sample, a few mm away): the solve of its kind starts from its solution and multipliers with a small
+    barrier (WARM_HOLD), instead of `start`."""
     n = model.n_dof
     q_ref = model.neutral if q_ref is None else q_ref
     p = np.r_[np.asarray(target, float), 1.0 / tolerance, np.asarray(load_params).T.ravel(), q_ref, values(model)]

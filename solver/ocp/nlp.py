@@ -248,8 +248,8 @@ class NLP:
             "print_time": False,
             "iteration_callback": callback,
             "ipopt": {
-                "print_level": 0, "sb": "yes", "tol": 1e-6 if spec.start_only else TOL, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-4,
-                "acceptable_constr_viol_tol": 1e-5, "mu_strategy": "monotone",
+                "print_level": 0, "sb": "yes", "tol": 1e-6 if spec.start_only else TOL, "constr_viol_tol": 1e-6,
+                "acceptable_tol": 1e-4, "acceptable_constr_viol_tol": 1e-5, "mu_strategy": "monotone",
                 "mu_init": FAR_MU if spec.warm == "far" else MU,
                 "hessian_approximation": spec.hessian, "max_iter": spec.max_iterations,
                 # MUMPS without its own permutation and scaling: IPOPT's linear algebra per iteration 24-27 ms ->
