@@ -9,7 +9,9 @@ joint's 4 spline weights and the torque row's dense derivative. This benchmark e
 (batched over samples and joints) onto the 168 control points, solves the small dense system that is left with
 the rest ties bordered, and checks the result against a sparse direct solve of the assembled system. The point
 is a paper example's full-grid optimum, with the barrier diagonals of its final multipliers. It prints the
-check, the time of each step, and MUMPS's own factorisation times read from IPOPT's log of the same solve.
+check, the time of each step, and MUMPS's own factorisation times read from IPOPT's log of the same solve. Where a
+C compiler exists it also times the same condensation compiled (bench/kkt_condense.c, at -O2 and at -O3
+-march=native) and checks it against numpy's.
 
     python bench/bench_kkt.py [--example biceps_curl_1kg] [--repeat 50]
 Not a test: it prints figures; docs/performance.md records them.
@@ -31,6 +33,9 @@ ROOT = Path(__file__).resolve().parent.parent
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 sys.path.insert(0, str(ROOT))
+
+import ctypes  # noqa: E402
+import tempfile  # noqa: E402
 
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
@@ -259,6 +264,51 @@ class Condensed:
         return True
 
 
+def compiled_condensation(c: Condensed, delta_w: float, delta_c: float, repeat: int) -> list[str]:
+    """The condensation of Condensed.reduce() in C (bench/kkt_condense.c) at two optimisation levels: a line each
+    with its largest difference from numpy's reduced matrix and its median time; none where no compiler exists."""
+    from solver.ocp.compiled import compiler
+    cc = compiler()
+    if cc is None:
+        return ["  (no C compiler: the compiled condensation was not timed)"]
+    pt, n, N, nP, L = c.pt, c.n, c.N, c.nP, 4 * c.n
+    K_numpy = c.reduce(delta_w, delta_c)
+    D = pt.row_D
+    rest = c.W_targets.copy()                     # what reduce() adds beyond the per-sample condensation
+    rest[np.diag_indices(nP)] += pt.sig[:nP] + delta_w
+    rest += (c.J_lim.T @ sps.diags(1.0 / D[c.rows_l]) @ c.J_lim).toarray()
+    rest += c.J_tgt.T @ (c.J_tgt / D[c.rows_t][:, None])
+    arrays = [np.ascontiguousarray(a) for a in (c.Jw, c.Hw, c.beta)] + [np.ascontiguousarray(c.idx, np.int32),
+                                                                        np.ascontiguousarray(pt.sig[nP:c.nx])]
+    work = [np.zeros(N * n * 36), np.zeros(N * n * 24), np.zeros(N * n * L), np.zeros(L * L), np.zeros(3 * n * L)]
+    lines = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for flags in (["-O2"], ["-O3", "-march=native"]):
+            lib = Path(tmp) / f"condense{len(lines)}.so"
+            subprocess.run([cc[0], *flags, "-shared", "-fPIC", "-o", str(lib), str(ROOT / "bench" / "kkt_condense.c")],
+                           check=True)
+            f = ctypes.CDLL(str(lib)).condense
+            f.restype = None
+            f.argtypes = [ctypes.c_int] * 4 + [ctypes.c_void_p] * 5 + [ctypes.c_double] * 2 + [ctypes.c_int] \
+                + [ctypes.c_void_p] * 6
+            ptr = [a.ctypes.data_as(ctypes.c_void_p) for a in arrays]
+            wptr = [a.ctypes.data_as(ctypes.c_void_p) for a in work]
+
+            def run() -> np.ndarray:
+                K = np.zeros((nP, nP))
+                f(N, n, c.m, pt.nlp.nw, *ptr, delta_w, delta_c, nP, K.ctypes.data_as(ctypes.c_void_p), *wptr)
+                return K
+            diff = np.abs(run() + rest - K_numpy).max() / np.abs(K_numpy).max()
+            times = []
+            for _ in range(repeat):
+                t = time.perf_counter()
+                run()
+                times.append(time.perf_counter() - t)
+            lines.append(f"    {' '.join(flags):<34} {statistics.median(times) * 1e3:6.2f}  (min {min(times) * 1e3:.2f};"
+                         f" largest difference from numpy's, relative: {diff:.0e})")
+    return [f"  the condensation compiled ({Path(cc[0]).name}), median of {repeat} (ms):"] + lines
+
+
 def reference(pt: Point, rhs: np.ndarray, delta_w: float, delta_c: float) -> tuple[np.ndarray, float]:
     """The same system assembled whole and solved by SuperLU; (solution, seconds)."""
     keep = ~pt.fixed
@@ -325,6 +375,8 @@ def main() -> int:
     print(f"    {'solve and back-substitution':<34} {statistics.median(solve_s) * 1e3:6.2f}")
     total = T.sum() + (statistics.median(chol_s) + statistics.median(solve_s)) * 1e3
     print(f"    {'total per solve':<34} {total:6.2f}")
+    for line in compiled_condensation(c, delta_w, delta_c, 4 * args.repeat):
+        print(line)
     print(f"  SuperLU on the assembled system: {lu_s * 1e3:.1f} ms (one solve)")
     facts, its, sd = mumps_times(example)
     if facts:
