@@ -130,15 +130,17 @@ class Condensed:
         JP = pt.J[:, :nP]
         self.J_lim, self.J_tgt, self.J_rest = JP[self.rows_l], JP[self.rows_t].toarray(), JP[self.rows_r].toarray()
         self.free = ~pt.fixed[:nP]
+        self.Z = sla.null_space(self.J_rest[:, self.free])      # the rest ties' null space (constant)
 
     def kernels(self) -> None:
         """The per-sample Jacobian and Hessian blocks (N, rows, w) and (N, w, w), as a solver of our own would
         call them (densified here)."""
         nlp, pt, N, m, nw = self.pt.nlp, self.pt, self.N, self.m, self.pt.nlp.nw
+        from solver.dynamics import LOAD_PARAMS
         k, nl, nt = nlp.kernels, nlp.nl, nlp.nt
         w = (nlp.sample_map @ pt.x).reshape(N, nw).T
-        loads = pt.params[:10 * nl].reshape(nl, 10).T
-        body = pt.params[10 * nl + 4 * nt:10 * nl + 4 * nt + nlp.n_body]
+        loads = pt.params[:LOAD_PARAMS * nl].reshape(nl, LOAD_PARAMS).T      # nlp.parameters()'s layout
+        body = pt.params[LOAD_PARAMS * nl + 4 * nt:LOAD_PARAMS * nl + 4 * nt + nlp.n_body]
         mu = pt.lam_g[:m * N].reshape(N, m).T
         _, RJ = k.fast("node_jac", nlp._found).map(N)(w, loads, body)
         RH = k.fast("node_hess", nlp._found).map(N)(w, loads, mu, np.zeros((1, N)), body)
@@ -210,15 +212,21 @@ class Condensed:
         if samples_only:
             return np.bincount(self.flat, weights=Wl.ravel(), minlength=nP * nP).reshape(nP, nP)
         K = np.bincount(self.flat, weights=(Wl - S).ravel(), minlength=nP * nP).reshape(nP, nP)
-        K += self.W_targets
-        K[np.diag_indices(nP)] += pt.sig[:nP] + delta_w
-        D = pt.row_D
-        K += (self.J_lim.T @ sps.diags(1.0 / D[self.rows_l]) @ self.J_lim).toarray()
-        K += self.J_tgt.T @ (self.J_tgt / D[self.rows_t][:, None])
+        K += self.global_part(delta_w)
         t.append(time.perf_counter())
         self.Ainv, self.E, self.Aden, self.K, self.delta_c = Ainv, E, Aden, K, delta_c
         if times is not None:
             times.append(np.diff(t))
+        return K
+
+    def global_part(self, delta_w: float) -> np.ndarray:
+        """What the reduced matrix holds beyond the samples' condensation: the hand targets' Hessian, the control
+        points' bound diagonal, and the joint-limit and hand-target rows eliminated with their slack diagonals."""
+        pt, nP, D = self.pt, self.nP, self.pt.row_D
+        K = self.W_targets.copy()
+        K[np.diag_indices(nP)] += pt.sig[:nP] + delta_w
+        K += (self.J_lim.T @ sps.diags(1.0 / D[self.rows_l]) @ self.J_lim).toarray()
+        K += self.J_tgt.T @ (self.J_tgt / D[self.rows_t][:, None])
         return K
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
@@ -255,8 +263,7 @@ class Condensed:
         """IPOPT's inertia test for this reduction: the local blocks have it by construction, so the whole system
         has it where the control points' reduced matrix (on the rest ties' null space) is positive definite."""
         free = self.free
-        Kf = self.K[np.ix_(free, free)]
-        Z = sla.null_space(self.J_rest[:, free])
+        Kf, Z = self.K[np.ix_(free, free)], self.Z
         try:
             sla.cholesky(Z.T @ Kf @ Z)
         except np.linalg.LinAlgError:
@@ -273,11 +280,7 @@ def compiled_condensation(c: Condensed, delta_w: float, delta_c: float, repeat: 
         return ["  (no C compiler: the compiled condensation was not timed)"]
     pt, n, N, nP, L = c.pt, c.n, c.N, c.nP, 4 * c.n
     K_numpy = c.reduce(delta_w, delta_c)
-    D = pt.row_D
-    rest = c.W_targets.copy()                     # what reduce() adds beyond the per-sample condensation
-    rest[np.diag_indices(nP)] += pt.sig[:nP] + delta_w
-    rest += (c.J_lim.T @ sps.diags(1.0 / D[c.rows_l]) @ c.J_lim).toarray()
-    rest += c.J_tgt.T @ (c.J_tgt / D[c.rows_t][:, None])
+    rest = c.global_part(delta_w)
     arrays = [np.ascontiguousarray(a) for a in (c.Jw, c.Hw, c.beta)] + [np.ascontiguousarray(c.idx, np.int32),
                                                                         np.ascontiguousarray(pt.sig[nP:c.nx])]
     work = [np.zeros(N * n * 36), np.zeros(N * n * 24), np.zeros(N * n * L), np.zeros(L * L), np.zeros(3 * n * L)]
