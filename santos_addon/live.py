@@ -2,11 +2,11 @@
 """Live mode: re-predict while the designer works. While a rig's Live toggle is on, a change to its task (a
 target empty moved, the path curve edited, the load or timing changed) re-predicts after a short pause
 (DEBOUNCE_S), warm from the last good result in the session's solver process (service.py): first the coarse
-preview, then the full motion, each keyed as it arrives, with the heat map. A newer change supersedes the solve
-in flight. The rig's live_state says whether the motion is up to date, waiting, solving or failed (live_message
-has the reason; the last good motion stays keyed). Nothing here blocks: a timer (tick, every TICK_S while any rig
-is live) compares each live rig's task with the last one sent and does the rest in small steps. A file saved with
-Live on resumes it when the Santos tab is next drawn (ensure_timer).
+preview, then the full-grid draft, then the full motion, each keyed as it arrives, with the heat map. A newer
+change supersedes the solve in flight. The rig's live_state says whether the motion is up to date, waiting,
+solving or failed (live_message has the reason; the last good motion stays keyed). Nothing here blocks: a timer
+(tick, every TICK_S while any rig is live) compares each live rig's task with the last one sent and does the rest
+in small steps. A file saved with Live on resumes it when the Santos tab is next drawn (ensure_timer).
 """
 from __future__ import annotations
 
@@ -109,7 +109,8 @@ def _step(ob: bpy.types.Object, context: bpy.types.Context, now: float) -> None:
         try:
             apply_result(ob, preview, context.scene)
             lv.previews += 1
-            _set(ob, 'SOLVING', f"preview keyed ({preview['metabolic']['total_J']:.1f} J); solving the full motion")
+            stage = "full-grid draft" if preview["solver"].get("stage") == "draft" else "coarse preview"
+            _set(ob, 'SOLVING', f"{stage} keyed ({preview['metabolic']['total_J']:.1f} J); solving the full motion")
         except (ResultMismatch, ValueError) as e:
             _set(ob, 'FAILED', str(e))
         return

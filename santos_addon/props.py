@@ -79,7 +79,7 @@ LIVE_STATES = [
     ('OFF', "Off", "Live mode is off"),
     ('UP_TO_DATE', "Up to date", "The keyed motion is the prediction of the current set-up"),
     ('WAITING', "Waiting", "A change was made; the re-prediction starts when it settles"),
-    ('SOLVING', "Solving", "Re-predicting (a coarse preview is keyed first)"),
+    ('SOLVING', "Solving", "Re-predicting (a coarse preview and a full-grid draft are keyed first)"),
     ('FAILED', "Failed", "The set-up cannot be predicted (see the message); the last good motion stays keyed"),
 ]
 
@@ -165,8 +165,8 @@ class SANTOS_PG_task(bpy.types.PropertyGroup):
     # ---- Live mode (live.py) ----------------------------------------------------------------------------
     live: BoolProperty(name="Live", default=False, update=_live_toggled,
                        description="Re-predict automatically after every change to the task (targets, path, "
-                                   "load, timing), warm from the last result: a coarse preview first, then the "
-                                   "full motion")
+                                   "load, timing), warm from the last result: a coarse preview first, then a "
+                                   "full-grid draft, then the full motion")
     live_state: EnumProperty(name="Live state", items=LIVE_STATES, default='OFF')
     live_message: StringProperty(name="Live message")
 

@@ -46,7 +46,7 @@ class Request:
     def __init__(self, service: Service, rid: int, task: dict, process: subprocess.Popen | None) -> None:
         self.service, self.id, self.task, self.process = service, rid, task, process
         self.phase, self.iteration, self.objective, self.infeasibility = "starting", 0, float("nan"), float("nan")
-        self.previews: list[dict] = []           # coarse-grid motions not yet taken (take_preview)
+        self.previews: list[dict] = []           # previews (coarse grid, full-grid draft) not yet taken
         self.outcome: dict | None = None         # the final event: result, error or cancelled
         self.cancelled = False
         self.started = time.monotonic()
@@ -71,7 +71,8 @@ class Request:
         return 0 if kind == "result" else int(self.outcome.get("exit", 1)) if kind == "error" else -1
 
     def take_preview(self) -> dict | None:
-        """The newest coarse-grid motion not yet taken (a santos-result/1 dict), or None."""
+        """The newest preview not yet taken (a santos-result/1 dict: the coarse-grid motion or the full-grid
+        draft, solver.stage says which), or None."""
         self.service.poll()
         if not self.previews:
             return None

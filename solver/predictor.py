@@ -70,12 +70,14 @@ class Predictor:
 
     def prepare_warm(self, result: Result) -> None:
         """Build, ahead of time, the NLPs a warm re-solve from `result` (a result of this Predictor's last solve)
-        needs: the full grid from its state and, for a preview, the coarse grid. For idle time (the solver
-        service after answering), so that the first re-solve after a change starts solving at once."""
+        needs: the full grid from its state, and for a preview the coarse grid and the full-grid draft with its
+        refinement. For idle time (the solver service after answering), so that the first re-solve after a change
+        starts solving at once."""
         state, model = getattr(result, "state", None), self._last_model
         if not isinstance(state, SolverState) or model is None or state.full.layout != layout(model).key:
             return
-        nlp_for(model, state.full.spec.but(warm="duals"))
+        for warm in ("duals", "draft", "refine"):
+            nlp_for(model, state.full.spec.but(warm=warm))
         if state.coarse is not None:
             nlp_for(model, state.coarse.spec.but(warm="preview"))
 
@@ -91,9 +93,12 @@ class Predictor:
         progress: called with a dict per IPOPT iteration ({"event": "iteration", "start", "phase", "iteration",
         "objective", "infeasibility"}); returning False stops the solve (PredictionCancelled). warm_start: a
         previous Result (or control points) to start from. assessment: add the ergonomics block (default).
-        preview: called with the coarse-grid motion (a Result on the output times, solver.preview true, no
-        ergonomics) before the full grid is solved: a cold solve's first phase, or, for a warm start with the
-        previous solve's state, a warm solve on the coarse grid first; returning False stops the solve.
+        preview: called with the coarse-grid motion (a Result on the output times, solver.preview true,
+        solver.stage "coarse", no ergonomics) before the full grid is solved: a cold solve's first phase, or, for a
+        warm start with the previous solve's state, a warm solve on the coarse grid first. Such a warm start then
+        hands over a full-grid draft too (solver.stage "draft": the full grid at a small positive barrier, energy a
+        few tenths of a percent above the optimum's) before refining it to the result. Returning False stops the
+        solve.
         Raises TaskError (invalid task), UnreachableError; a solve that does not converge returns a Result with
         success False and the violated constraints listed.
         """
@@ -161,7 +166,7 @@ class Predictor:
                     "best_start": ev.solver["start"], "wall_time_s": time.perf_counter() - t_start,
                     "build_time_s": build_s, "objective": opts.objective, "objective_value": ev.objective_value,
                     "hessian": opts.hessian, "control_points": opts.control_points,
-                    "warm_start": problems["warm"].spec.warm if problems["warm"] is not None else "",
+                    "warm_start": (problems["draft"] or problems["warm"]).spec.warm if problems["warm"] else "",
                     "coarse_start": problems["coarse"].spec.warm if problems["coarse"] is not None else ""},
             initial_guess={"total_J": guess.energy.total_J, "objective_value": guess.objective_value,
                            "feasible": not guess.violated, "violated": guess.violated,
@@ -192,17 +197,22 @@ class Predictor:
     def _problems(self, bound: BoundTask, warm: bool, duals: bool = False,
                   preview: bool = False, far: bool = False) -> dict[str, NLP | None]:
         """The NLPs a solve needs: for a warm start the full grid, from the previous solve's state where it fits
-        (duals, with the larger first barrier if `far`; with a preview, the coarse grid from that state first) or
-        polishing its control points with a small barrier; the coarse and full grids for a cold start and for
-        every multistart beyond the first, the coarse one with the larger first barrier if `far`."""
+        (duals, with the larger first barrier if `far`; with a preview, the coarse grid from that state first, then
+        a full-grid draft from it, refined: "warm" is then the refinement) or polishing its control points with a
+        small barrier; the coarse and full grids for a cold start and for every multistart beyond the first, the
+        coarse one with the larger first barrier if `far`."""
         opts, model = bound.task.options, bound.model
         n_samples = len(bound.task.times)
         coarse_n = opts.coarse_samples if 3 <= opts.coarse_samples < n_samples else 0
         cold = not warm or opts.multistart > 1
         mode = "duals_far" if far else "duals"
-        return {"warm": nlp_for(model, self._spec(bound, n_samples, mode if duals else "polish")) if warm else None,
+        staged = warm and duals and preview               # a preview, then a full-grid draft, then its refinement
+        final = "refine" if staged else mode if duals else "polish"
+        return {"warm": nlp_for(model, self._spec(bound, n_samples, final)) if warm else None,
+                "draft": nlp_for(model, self._spec(bound, n_samples, "draft_far" if far else "draft")) if staged
+                else None,
                 "warm_coarse": nlp_for(model, self._spec(bound, coarse_n, "preview_far" if far else "preview"))
-                if duals and preview and coarse_n
+                if staged and coarse_n
                 else None,
                 "full": nlp_for(model, self._spec(bound, n_samples)) if cold else None,
                 "coarse": nlp_for(model, self._spec(bound, coarse_n, "far" if far else "", start_only=True))
@@ -210,12 +220,13 @@ class Predictor:
                 else None}
 
     def _preview_of(self, bound: BoundTask, spline: BSpline, guess: Evaluation, preview: Preview | None,
-                    t_start: float) -> Callable[[np.ndarray, dict], bool] | None:
-        """(coarse control points, IPOPT stats) -> False to stop: builds the preview Result and hands it over."""
+                    t_start: float) -> Callable[[np.ndarray, dict, str], bool] | None:
+        """(control points, IPOPT stats, stage: "coarse" or "draft") -> False to stop: builds the preview Result
+        and hands it over."""
         if preview is None:
             return None
 
-        def hand_over(P: np.ndarray, stats: dict) -> bool:
+        def hand_over(P: np.ndarray, stats: dict, stage: str) -> bool:
             ev = evaluate(bound, spline, P)
             status = str(stats.get("return_status", "unknown"))
             converged = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
@@ -223,7 +234,7 @@ class Predictor:
             result = Result.build(
                 bound=bound, spline=spline, evaluation=ev,
                 solver={"status": status, "success": converged and not ev.violated, "converged": converged,
-                        "preview": True, "iterations": int(stats.get("iter_count", 0)),
+                        "preview": True, "stage": stage, "iterations": int(stats.get("iter_count", 0)),
                         "wall_time_s": time.perf_counter() - t_start, "objective": opts.objective,
                         "objective_value": ev.objective_value, "hessian": opts.hessian,
                         "control_points": opts.control_points},
@@ -235,13 +246,16 @@ class Predictor:
     def _solve_from(self, bound: BoundTask, spline: BSpline, problems: dict[str, NLP | None], k: int,
                     P: np.ndarray, params: np.ndarray, progress: Progress | None,
                     warm: SolverState | None = None,
-                    preview: Callable[[np.ndarray, dict], bool] | None = None) -> tuple[Evaluation, int]:
+                    preview: Callable[[np.ndarray, dict, str], bool] | None = None) -> tuple[Evaluation, int]:
         """Start k. Cold: the coarse grid, then the full one from its control points. Warm from a previous
-        solve's state: with a preview, the coarse grid from that state first, then the full grid from the
-        previous full state; without a state, a polish on the full grid. The coarse motion goes to `preview`."""
+        solve's state: the full grid from the previous full state; with a preview, the coarse grid from that state
+        first, and the full grid as a draft from it, then refined from the draft's state. Without a state, a polish
+        on the full grid. The coarse motion and the draft go to `preview`."""
         n = bound.model.n_dof
         if k == 0 and problems["warm"] is not None:
             phases = [("full", problems["warm"], warm.full if warm is not None else None)]
+            if problems["draft"] is not None and warm is not None:
+                phases = [("draft", problems["draft"], warm.full), ("full", problems["warm"], None)]
             if problems["warm_coarse"] is not None and warm is not None:
                 source = warm.coarse if warm.coarse is not None else warm.full
                 phases.insert(0, ("coarse", problems["warm_coarse"], resampled(source, problems["warm_coarse"].N, n)))
@@ -262,14 +276,17 @@ class Predictor:
                     return False
                 return not self._cancel.is_set()
 
-            start = P_start if (state is not None and phase == "full") else P
+            if phase == "full" and "draft" in states:          # the refinement: on from the draft's end
+                state, start = states["draft"], P
+            else:                                              # a warm full grid from the corrected old motion
+                start = P_start if (state is not None and phase in ("draft", "full")) else P
             P, stats, stopped, end = nlp.solve(bound.model, start, params, bound.load_parameters, bound.q_init,
                                                report, (state.lam_x, state.lam_g) if state is not None else None)
             states[phase] = PhaseState(self._spec(bound, nlp.N), layout(bound.model).key, *end)
             phase_iterations[phase] = int(stats.get("iter_count", 0))
             if stopped or self._cancel.is_set():
                 raise PredictionCancelled("the solve was stopped on request")
-            if phase == "coarse" and preview is not None and not preview(P, stats):
+            if phase in ("coarse", "draft") and preview is not None and not preview(P, stats, phase):
                 raise PredictionCancelled("the solve was stopped on request")
         ev = evaluate(bound, spline, P)
         status = str(stats.get("return_status", "unknown"))

@@ -4,13 +4,16 @@
 Requests, one JSON object per line:
     {"id": 1, "op": "solve", "task": {...}}                   predict a task (santos-task/1 object)
     {"id": 2, "op": "solve", "task": {...}, "warm_start": 1}  re-solve from request 1's result (its multipliers too)
-    {"id": 3, "op": "solve", "task": {...}, "preview": true}  also answer with the coarse-grid motion first
+    {"id": 3, "op": "solve", "task": {...}, "preview": true}  also answer with the coarse-grid motion first (and,
+                                                              warm, with the full-grid draft next)
     {"op": "cancel", "id": 2}                                 stop request 2 (running or waiting)
     {"op": "shutdown"}                                        stop the running solve and exit 0
 Answers, one JSON object per line, each with the request's id:
     {"id": 1, "event": "iteration", "start", "phase", "iteration", "objective", "infeasibility"}
-    {"id": 3, "event": "preview", "result": {...}}            the coarse-grid motion (santos-result/1, solver.preview
-                                                              true, no assessment), before the full solve ends
+    {"id": 3, "event": "preview", "result": {...}}            the coarse-grid motion, then for a warm re-solve the
+                                                              full-grid draft (santos-result/1, solver.preview true,
+                                                              solver.stage "coarse" or "draft", no assessment),
+                                                              before the full solve ends
     {"id": 1, "event": "result", "result": {...}}             a santos-result/1 object, with its assessment
     {"id": 1, "event": "error", "exit": 1 | 2, "message": "..."}   1 a failed solve, 2 invalid input
     {"id": 1, "event": "cancelled", "reason": "..."}           cancelled, or superseded by a newer solve

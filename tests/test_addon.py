@@ -430,7 +430,8 @@ def _keyed_grip_at_end(ob, santos) -> Vector:
 
 def test_live_mode_repredicts_when_a_target_moves(santos, scene):
     """Live on: the set-up is predicted; moving the end target re-predicts warm after the pause, a preview
-    keyed first, and the keyed hand reaches the moved empty. A second move during a solve supersedes it."""
+    keyed first (the coarse one, then the full-grid draft, or only the newer of the two where both arrived
+    between two timer steps), and the keyed hand reaches the moved empty. A second move during a solve supersedes it."""
     live = addon(santos, "live")
     ob = add_santos(santos)
     empties = set_targets(ob, santos, targets=[(0.0, (0.30, 0.0, 0.30)), (1.0, (0.35, 0.25, 0.25))], name="live")
@@ -448,9 +449,10 @@ def test_live_mode_repredicts_when_a_target_moves(santos, scene):
     _tick_until(santos, ob, lambda: ob.santos.live_state == 'SOLVING')
     assert lv.request is not None and lv.request is not first
     _tick_until(santos, ob, lambda: ob.santos.live_state == 'UP_TO_DATE')
-    assert lv.previews == previews + 1                         # the coarse preview was keyed before the motion
+    assert previews + 1 <= lv.previews <= previews + 2          # a preview was keyed before the motion
     result = json.loads(ob.santos.result_text.as_string())
-    assert "preview" not in result["solver"] and result["solver"]["iterations_best_start"].keys() == {"coarse", "full"}
+    assert "preview" not in result["solver"]
+    assert result["solver"]["iterations_best_start"].keys() == {"coarse", "draft", "full"}
     assert (_keyed_grip_at_end(ob, santos) - empties[1].matrix_world.translation).length < ob.santos.tolerance + 1e-5
 
     empties[1].location.z += 0.03                              # a move, then another during its solve

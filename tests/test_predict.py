@@ -412,19 +412,30 @@ def test_the_solver_state_travels_in_the_result_file(model, results, tmp_path):
 
 def test_a_preview_comes_first_and_meets_the_targets(model, results):
     """The coarse-grid motion, on the output times and meeting the hand targets, is handed over before the full
-    solve (cold: its first phase; warm: a warm solve on the coarse grid first); False from it stops the solve."""
+    solve (cold: its first phase; warm: a warm solve on the coarse grid first), and for a warm re-solve then the
+    full-grid draft, a little dearer than the motion refined from it; False from either stops the solve."""
     task, r = results["lever_pull_10N"]
     d = task.to_dict()
     d["waypoints"][-1]["position"][1] += 0.02
     seen: list = []
     full = Predictor(model).predict(Task.from_dict(d), warm_start=r, preview=seen.append)
-    assert len(seen) == 1 and seen[0].solver["preview"] is True and seen[0].ergonomics is None
-    p = seen[0]
-    assert p.q.shape == full.q.shape and p.solver["wall_time_s"] < full.solver["wall_time_s"]
-    assert np.all(np.asarray(p.hand["error"]) <= np.asarray(p.hand["tolerance"]) + 1e-6)
-    assert full.success and set(full.solver["iterations_best_start"]) == {"coarse", "full"}
-    with pytest.raises(PredictionCancelled):
-        Predictor(model).predict(Task.from_dict(d), warm_start=r, preview=lambda res: False)
+    assert [p.solver["stage"] for p in seen] == ["coarse", "draft"]
+    for p in seen:
+        assert p.solver["preview"] is True and p.ergonomics is None and p.q.shape == full.q.shape
+        assert p.solver["wall_time_s"] < full.solver["wall_time_s"]
+        assert np.all(np.asarray(p.hand["error"]) <= np.asarray(p.hand["tolerance"]) + 1e-6)
+    coarse, draft = seen
+    assert coarse.solver["wall_time_s"] < draft.solver["wall_time_s"]
+    assert full.success and set(full.solver["iterations_best_start"]) == {"coarse", "draft", "full"}
+    assert full.solver["warm_start"] == "draft"
+    assert full.total_J < draft.total_J < 1.01 * full.total_J     # the draft: the barrier's few tenths of a percent
+    # refined from the draft's state, the re-solve finds the optimum of the one-stage re-solve without a preview
+    direct = Predictor(model).predict(Task.from_dict(d), warm_start=r)
+    assert direct.solver["warm_start"] == "duals" and set(direct.solver["iterations_best_start"]) == {"full"}
+    assert full.total_J == pytest.approx(direct.total_J, rel=1e-4)
+    for stage in ("coarse", "draft"):
+        with pytest.raises(PredictionCancelled):
+            Predictor(model).predict(Task.from_dict(d), warm_start=r, preview=lambda res: res.solver["stage"] != stage)
 
 
 def test_prepare_warm_builds_ahead_what_a_warm_resolve_needs(model):

@@ -73,10 +73,12 @@ def test_solve_then_warm_resolve_after_moving_the_target(service):
     service.send({"id": 3, "op": "solve", "task": moved, "warm_start": 2, "preview": True})
     lines = service.until(final(3))
     kinds = [m["event"] for m in lines if m.get("id") == 3 and m["event"] != "iteration"]
-    assert kinds == ["preview", "result"], kinds
-    preview = next(m for m in lines if m.get("event") == "preview")["result"]
-    assert preview["solver"]["preview"] is True and "ergonomics" not in preview
-    assert np.all(np.asarray(preview["hand"]["error"]) <= np.asarray(preview["hand"]["tolerance"]) + 1e-6)
+    assert kinds == ["preview", "preview", "result"], kinds
+    previews = [m["result"] for m in lines if m.get("event") == "preview"]
+    assert [p["solver"]["stage"] for p in previews] == ["coarse", "draft"]   # the coarse grid, the full-grid draft
+    for preview in previews:
+        assert preview["solver"]["preview"] is True and "ergonomics" not in preview
+        assert np.all(np.asarray(preview["hand"]["error"]) <= np.asarray(preview["hand"]["tolerance"]) + 1e-6)
 
 
 def test_bad_messages_get_an_error_line_and_the_service_lives_on(service):

@@ -46,7 +46,7 @@ def test_a_warm_resolve_with_a_preview_meets_the_moved_target(tmp_path):
         assert second.poll() == 0, second.failure()
         assert previews and previews[0]["solver"]["preview"] is True and "ergonomics" not in previews[0]
         result = second.result()
-        assert result["solver"]["iterations_best_start"].keys() == {"coarse", "full"}
+        assert result["solver"]["iterations_best_start"].keys() == {"coarse", "draft", "full"}
         grip = end_effector_position(load_model(), np.asarray(result["q"])[-1])
         assert np.linalg.norm(grip - moved["waypoints"][1]["position"]) <= 1e-3 + 1e-6
         assert svc.starts == 1                                   # one process for both

@@ -48,6 +48,15 @@ FAR_MU = 0.1            # ... from a start far beyond the torque limits: a cold 
 # beyond the torque limits under the new loads; the same for a warm re-solve's coarse preview ("preview",
 # "preview_far"); docs/performance.md
 WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": FAR_MU}
+# A warm re-solve with a preview (Live mode) also hands over a full-grid draft: the same solve as "duals" (or
+# "duals_far") stopped at the barrier problem of DRAFT_MU (IPOPT's mu_target), which the light tasks reach in
+# 11-16 iterations instead of 19-63, with energies 0.1-0.2 % above the optimum's. The motion then goes on from the
+# draft's state ("refine") at the next barrier, REFINE_MU, with the bounds pushed in by a third of it; the draft
+# and the refinement together take about the iterations of one "duals" solve (docs/performance.md)
+DRAFT = {"draft": WARM_MU["duals"], "draft_far": FAR_MU}
+DRAFT_MU = 1e-3
+REFINE_MU = 1e-4
+WARM_MU.update(DRAFT, refine=REFINE_MU)
 # the preview lets IPOPT adapt its barrier each iteration (mu_strategy adaptive): previews of the paper's examples
 # 0.28-1.42 s against 0.33-1.53 s in the same run, up to 3x faster on the heavy tasks' moved targets. The full
 # grid keeps the monotone barrier, which the same benchmark found better there (docs/performance.md)
@@ -263,11 +272,14 @@ class NLP:
         if spec.warm == "polish":
             opts["ipopt"].update(mu_init=1e-6, bound_push=1e-9, bound_frac=1e-9)
         elif spec.warm in WARM_MU:          # the research note's warm-start settings (iterations by mu_init, push)
-            opts["ipopt"].update(warm_start_init_point="yes", mu_init=WARM_MU[spec.warm], warm_start_bound_push=1e-3,
-                                 warm_start_bound_frac=1e-3, warm_start_slack_bound_push=1e-3,
-                                 warm_start_slack_bound_frac=1e-3, warm_start_mult_bound_push=1e-3)
+            push = REFINE_MU / 3 if spec.warm == "refine" else 1e-3
+            opts["ipopt"].update(warm_start_init_point="yes", mu_init=WARM_MU[spec.warm], warm_start_bound_push=push,
+                                 warm_start_bound_frac=push, warm_start_slack_bound_push=push,
+                                 warm_start_slack_bound_frac=push, warm_start_mult_bound_push=push)
             if spec.warm in ADAPTIVE:
                 opts["ipopt"]["mu_strategy"] = "adaptive"
+            if spec.warm in DRAFT:
+                opts["ipopt"]["mu_target"] = DRAFT_MU
         if spec.hessian == "exact":
             opts["hess_lag"] = self.hess_fun
         return opts
