@@ -2,7 +2,9 @@
 """Benchmark: re-solving after a design change, in a warm process. Per example: a cold predict(), then warm
 re-solves from its result after the end target moved up 2 cm and 5 cm and after the load grew 20 %, each with
 the time to its coarse preview where the tree has previews. With --compare TREE the same in another checkout, in
-turn, so both see the same machine load. The kernels follow SANTOS_KERNELS (ocp/compiled.py) in both trees.
+turn, so both see the same machine load. Where the tree hands over a full-grid draft after the preview, its time
+is printed too, with the iterations per phase. As in the solver service, the re-solves' problems are built after
+the cold solve (Predictor.prepare_warm, where the tree has it), before the re-solves are timed. The kernels follow SANTOS_KERNELS (ocp/compiled.py) in both trees.
 
     python bench/bench_warm.py [--examples biceps_curl_1kg,...] [--compare TREE]
 Not a test: it prints figures; docs/performance.md records them.
@@ -28,13 +30,20 @@ name = sys.argv[2]
 d = json.load(open(os.path.join(sys.argv[1], "solver", "examples", name + ".json")))
 p = Predictor()
 has_preview = "preview" in inspect.signature(p.predict).parameters
-seen = []
-kw = {"preview": lambda res: seen.append(time.perf_counter())} if has_preview else {}
+seen = []   # (time, stage) of each preview handed over
+kw = {"preview": lambda res: seen.append((time.perf_counter(), res.solver.get("stage", "coarse")))} \
+    if has_preview else {}
 def shown(t0):
-    return f"{seen[-1] - t0:>7.2f}" if seen and seen[-1] > t0 else f"{'-':>7}"
+    at = {stage: t for t, stage in seen if t > t0}
+    return " ".join(f"{at[s] - t0:>7.2f}" if s in at else f"{'-':>7}" for s in ("coarse", "draft"))
+def phases(r):
+    its = r.solver["iterations_best_start"]
+    return "+".join(str(its[k]) for k in ("coarse", "draft", "full") if k in its)
 t = time.perf_counter(); r = p.predict(Task.from_dict(d), assessment=False, **kw); cold = time.perf_counter() - t
+if hasattr(p, "prepare_warm"):      # as the solver service does after answering: the re-solves' problems built ahead
+    p.prepare_warm(r)
 print(f"{sys.argv[3]:<6} {name:<17} {'cold':<11} {cold:>7.2f} {shown(t)} {r.solver['iterations']:>6} "
-      f"{r.total_J:>9.2f} yes")
+      f"{phases(r):>12} {r.total_J:>9.2f} yes")
 for label, kind, x in (("end +2 cm", "wp", 0.02), ("end +5 cm", "wp", 0.05), ("load +20 %", "load", 1.2)):
     d2 = copy.deepcopy(d)
     if kind == "wp":
@@ -46,7 +55,7 @@ for label, kind, x in (("end +2 cm", "wp", 0.02), ("end +5 cm", "wp", 0.05), ("l
     t = time.perf_counter(); w = p.predict(Task.from_dict(d2), warm_start=r, assessment=False, **kw)
     dt = time.perf_counter() - t
     print(f"{sys.argv[3]:<6} {name:<17} {label:<11} {dt:>7.2f} {shown(t)} {w.solver['iterations']:>6} "
-          f"{w.total_J:>9.2f} {'yes' if w.success else 'NO'}", flush=True)
+          f"{phases(w):>12} {w.total_J:>9.2f} {'yes' if w.success else 'NO'}", flush=True)
 """
 
 
@@ -55,7 +64,8 @@ def main() -> int:
     ap.add_argument("--examples", default="biceps_curl_1kg,biceps_curl_25kg,lever_pull_10N,lever_pull_500N")
     ap.add_argument("--compare", type=Path)
     args = ap.parse_args()
-    print(f"{'tree':<6} {'example':<17} {'solve':<11} {'wall s':>7} {'preview':>7} {'iters':>6} {'J':>9} ok")
+    print(f"{'tree':<6} {'example':<17} {'solve':<11} {'wall s':>7} {'preview':>7} {'draft':>7} {'iters':>6} "
+          f"{'per phase':>12} {'J':>9} ok")
     for name in args.examples.split(","):
         for label, tree in [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else []):
             out = subprocess.run([sys.executable, "-c", CHILD, str(tree), name, label], capture_output=True, text=True,
