@@ -4,7 +4,8 @@ re-solves from its result after the end target moved up 2 cm and 5 cm and after 
 the time to its coarse preview where the tree has previews. With --compare TREE the same in another checkout, in
 turn, so both see the same machine load. Where the tree hands over a full-grid draft after the preview, its time
 is printed too, with the iterations per phase. As in the solver service, the re-solves' problems are built after
-the cold solve (Predictor.prepare_warm, where the tree has it), before the re-solves are timed. The kernels follow SANTOS_KERNELS (ocp/compiled.py) in both trees.
+the cold solve (Predictor.prepare_warm, where the tree has it), before the re-solves are timed. The kernels
+follow SANTOS_KERNELS (ocp/compiled.py) in both trees.
 
     python bench/bench_warm.py [--examples biceps_curl_1kg,...] [--compare TREE]
 Not a test: it prints figures; docs/performance.md records them.
@@ -20,9 +21,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 CHILD = r"""
 import copy, inspect, json, os, sys, time
-import numpy as np
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):    # before numpy starts its BLAS, as `python -m solver` does
     os.environ.setdefault(var, "1")
+import numpy as np
 sys.path.insert(0, sys.argv[1])
 from solver.predictor import Predictor
 from solver.task import Task

@@ -96,9 +96,9 @@ class Predictor:
         preview: called with the coarse-grid motion (a Result on the output times, solver.preview true,
         solver.stage "coarse", no ergonomics) before the full grid is solved: a cold solve's first phase, or, for a
         warm start with the previous solve's state, a warm solve on the coarse grid first. Such a warm start then
-        hands over a full-grid draft too (solver.stage "draft": the full grid at a small positive barrier, energy a
-        few tenths of a percent above the optimum's) before refining it to the result. Returning False stops the
-        solve.
+        hands over a full-grid draft too (solver.stage "draft": the full grid at a small positive barrier, its energy
+        0.01-0.12 % above the optimum's on the paper's examples) before refining it to the result. Returning False
+        stops the solve.
         Raises TaskError (invalid task), UnreachableError; a solve that does not converge returns a Result with
         success False and the violated constraints listed.
         """
@@ -276,12 +276,14 @@ class Predictor:
                     return False
                 return not self._cancel.is_set()
 
-            if phase == "full" and "draft" in states:          # the refinement: on from the draft's end
+            x0 = None
+            if phase == "full" and "draft" in states:          # the refinement: on from the draft's whole end state
                 state, start = states["draft"], P
+                x0 = state.x
             else:                                              # a warm full grid from the corrected old motion
                 start = P_start if (state is not None and phase in ("draft", "full")) else P
             P, stats, stopped, end = nlp.solve(bound.model, start, params, bound.load_parameters, bound.q_init,
-                                               report, (state.lam_x, state.lam_g) if state is not None else None)
+                                               report, (state.lam_x, state.lam_g) if state is not None else None, x0)
             states[phase] = PhaseState(self._spec(bound, nlp.N), layout(bound.model).key, *end)
             phase_iterations[phase] = int(stats.get("iter_count", 0))
             if stopped or self._cancel.is_set():

@@ -50,12 +50,13 @@ FAR_MU = 0.1            # ... from a start far beyond the torque limits: a cold 
 WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": FAR_MU}
 # A warm re-solve with a preview (Live mode) also hands over a full-grid draft: the same solve as "duals" (or
 # "duals_far") stopped at the barrier problem of DRAFT_MU (IPOPT's mu_target), which the light tasks reach in
-# 11-16 iterations instead of 19-63, with energies 0.1-0.2 % above the optimum's. The motion then goes on from the
-# draft's state ("refine") at the next barrier, REFINE_MU, with the bounds pushed in by a third of it; the draft
-# and the refinement together take about the iterations of one "duals" solve (docs/performance.md)
+# 11-16 iterations instead of 19-63, with energies 0.01-0.12 % above the optimum's. The motion then goes on from the
+# draft's whole end state ("refine", its split variables off their bounds) at the barrier REFINE_MU, with tiny
+# pushes; the draft and the refinement together take about the iterations of one "duals" solve (docs/performance.md)
 DRAFT = {"draft": WARM_MU["duals"], "draft_far": FAR_MU}
 DRAFT_MU = 1e-3
 REFINE_MU = 1e-4
+REFINE_PUSH = 1e-8
 WARM_MU.update(DRAFT, refine=REFINE_MU)
 # the preview lets IPOPT adapt its barrier each iteration (mu_strategy adaptive): previews of the paper's examples
 # 0.28-1.42 s against 0.33-1.53 s in the same run, up to 3x faster on the heavy tasks' moved targets. The full
@@ -272,7 +273,7 @@ class NLP:
         if spec.warm == "polish":
             opts["ipopt"].update(mu_init=1e-6, bound_push=1e-9, bound_frac=1e-9)
         elif spec.warm in WARM_MU:          # the research note's warm-start settings (iterations by mu_init, push)
-            push = REFINE_MU / 3 if spec.warm == "refine" else 1e-3
+            push = REFINE_PUSH if spec.warm == "refine" else 1e-3
             opts["ipopt"].update(warm_start_init_point="yes", mu_init=WARM_MU[spec.warm], warm_start_bound_push=push,
                                  warm_start_bound_frac=push, warm_start_slack_bound_push=push,
                                  warm_start_slack_bound_frac=push, warm_start_mult_bound_push=push)
@@ -307,15 +308,16 @@ class NLP:
                 "ubg": np.r_[ubg_rows, np.ones(self.nt), np.tile(upper, N), np.zeros(n_rest)]}
 
     def solve(self, model: Model, P0: np.ndarray, params: np.ndarray, load_p: np.ndarray, q_init: np.ndarray | None,
-              report: Report | None, duals: tuple[np.ndarray, np.ndarray] | None = None
-              ) -> tuple[np.ndarray, dict, bool, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+              report: Report | None, duals: tuple[np.ndarray, np.ndarray] | None = None,
+              x0: np.ndarray | None = None) -> tuple[np.ndarray, dict, bool, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Run IPOPT for `model` (a model of this NLP's layout) from control points P0 with parameters `params`
         (parameters()), and, for a "duals" NLP, the multipliers (lam_x, lam_g) of a previous solve of the same
-        shape. Returns (control points, IPOPT stats, stopped on request, (x, lam_x, lam_g) at the end).
-        Thread-safe."""
+        shape. x0: a whole decision vector to start from instead of P0 lifted (a draft's end, whose split
+        variables lie off their bounds as the draft's barrier left them). Returns (control points, IPOPT stats,
+        stopped on request, (x, lam_x, lam_g) at the end). Thread-safe."""
         b = self.bounds(model, q_init)
         lbx, ubx, lbg, ubg = b["lbx"], b["ubx"], b["lbg"], b["ubg"]
-        x0 = np.clip(self.lifted(P0, load_p, values(model)), lbx, ubx)
+        x0 = np.clip(self.lifted(P0, load_p, values(model)) if x0 is None else x0, lbx, ubx)
         start = {"lam_x0": duals[0], "lam_g0": duals[1]} if duals is not None else {}
 
         def on_iteration(it: int, f: float, iterate: Callable[[], tuple[np.ndarray, np.ndarray]]) -> bool:
