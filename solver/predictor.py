@@ -253,9 +253,10 @@ class Predictor:
         on the full grid. The coarse motion and the draft go to `preview`."""
         n = bound.model.n_dof
         if k == 0 and problems["warm"] is not None:
-            phases = [("full", problems["warm"], warm.full if warm is not None else None)]
-            if problems["draft"] is not None and warm is not None:
+            if problems["draft"] is not None and warm is not None:     # the refinement's state: the draft's end
                 phases = [("draft", problems["draft"], warm.full), ("full", problems["warm"], None)]
+            else:
+                phases = [("full", problems["warm"], warm.full if warm is not None else None)]
             if problems["warm_coarse"] is not None and warm is not None:
                 source = warm.coarse if warm.coarse is not None else warm.full
                 phases.insert(0, ("coarse", problems["warm_coarse"], resampled(source, problems["warm_coarse"].N, n)))
@@ -280,7 +281,7 @@ class Predictor:
             if phase == "full" and "draft" in states:          # the refinement: on from the draft's whole end state
                 state, start = states["draft"], P
                 x0 = state.x
-            else:                                              # a warm full grid from the corrected old motion
+            else:                  # a warm full grid (or its draft) starts from the corrected old motion
                 start = P_start if (state is not None and phase in ("draft", "full")) else P
             P, stats, stopped, end = nlp.solve(bound.model, start, params, bound.load_parameters, bound.q_init,
                                                report, (state.lam_x, state.lam_g) if state is not None else None, x0)

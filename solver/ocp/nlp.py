@@ -47,17 +47,18 @@ FAR_MU = 0.1            # ... from a start far beyond the torque limits: a cold 
 # motion near feasible (a moved target: the grip is corrected first), "duals_far" where the old motion is well
 # beyond the torque limits under the new loads; the same for a warm re-solve's coarse preview ("preview",
 # "preview_far"); docs/performance.md
-WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": FAR_MU}
+#
 # A warm re-solve with a preview (Live mode) also hands over a full-grid draft: the same solve as "duals" (or
 # "duals_far") stopped at the barrier problem of DRAFT_MU (IPOPT's mu_target), which the light tasks reach in
 # 11-16 iterations instead of 19-63, with energies 0.01-0.12 % above the optimum's. The motion then goes on from the
 # draft's whole end state ("refine", its split variables off their bounds) at the barrier REFINE_MU, with tiny
 # pushes; the draft and the refinement together take about the iterations of one "duals" solve (docs/performance.md)
-DRAFT = {"draft": WARM_MU["duals"], "draft_far": FAR_MU}
+DRAFT = {"draft", "draft_far"}
 DRAFT_MU = 1e-3
 REFINE_MU = 1e-4
 REFINE_PUSH = 1e-8
-WARM_MU.update(DRAFT, refine=REFINE_MU)
+WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": FAR_MU,
+           "draft": 1e-3, "draft_far": FAR_MU, "refine": REFINE_MU}
 # the preview lets IPOPT adapt its barrier each iteration (mu_strategy adaptive): previews of the paper's examples
 # 0.28-1.42 s against 0.33-1.53 s in the same run, up to 3x faster on the heavy tasks' moved targets. The full
 # grid keeps the monotone barrier, which the same benchmark found better there (docs/performance.md)
