@@ -266,9 +266,10 @@ class NLP:
                 # MUMPS without its own permutation and scaling: IPOPT's linear algebra per iteration 24-27 ms ->
                 # 15-16 ms on the paper's examples, the same optima (docs/performance.md)
                 "mumps_permuting_scaling": 0, "mumps_scaling": 0,
-                # AMD ordering: the same on the 2 s examples, 157 -> 94 ms per iteration on a 5 s task (126
-                # samples), where MUMPS's automatic choice fills in more (bench/bench_scaling.py)
-                "mumps_pivot_order": 0,
+                # AMF ordering (approximate minimum fill): 14-28 % fewer operations per factorisation than AMD on
+                # every full grid measured (the 2 s examples 35.7 -> 25.7 Mflop), the same iterations and optima;
+                # AMD had replaced MUMPS's automatic choice, which fills in more on a 5 s task (docs/performance.md)
+                "mumps_pivot_order": 2,
             },
         }
         if spec.warm == "polish":
