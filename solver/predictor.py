@@ -9,7 +9,8 @@ on the output grid; a warm solve polishes a previous result.
 
 A Predictor holds a model and the state of its own solve (its progress handler, its cancel request); the built
 NLPs are shared by content through solver/cache.py, so a second task of the same shape starts solving at once
-and several Predictors can solve in several threads.
+and several Predictors can solve in several threads (IPOPT lets one of them at a time into MUMPS, about half of
+an iteration: one process per core for throughput, as the sweeps do).
 """
 from __future__ import annotations
 
