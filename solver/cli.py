@@ -105,10 +105,12 @@ def _load(task_path: str) -> tuple[Task, Model]:
 
 
 def _kernel_mode_error() -> str | None:
-    """The problem with SANTOS_KERNELS, if its value is not a mode (solver/ocp/compiled.py)."""
-    from .ocp.compiled import mode
+    """The problem with SANTOS_KERNELS or SANTOS_LINEAR_SOLVER, if a value is not a mode (solver/ocp/compiled.py,
+    solver/ocp/linsol.py)."""
+    from .ocp import compiled, linsol
     try:
-        mode()
+        compiled.mode()
+        linsol.mode()
     except ValueError as e:
         return str(e)
     return None

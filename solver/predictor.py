@@ -9,8 +9,9 @@ on the output grid; a warm solve polishes a previous result.
 
 A Predictor holds a model and the state of its own solve (its progress handler, its cancel request); the built
 NLPs are shared by content through solver/cache.py, so a second task of the same shape starts solving at once
-and several Predictors can solve in several threads (IPOPT lets one of them at a time into MUMPS, about half of
-an iteration: one process per core for throughput, as the sweeps do).
+and several Predictors can solve in several threads (on MUMPS, IPOPT lets one of them at a time into it, about
+half of an iteration; the structured solver of ocp/kkt.c has no such lock; one process per core for throughput,
+as the sweeps do).
 """
 from __future__ import annotations
 
@@ -167,6 +168,7 @@ class Predictor:
                     "best_start": ev.solver["start"], "wall_time_s": time.perf_counter() - t_start,
                     "build_time_s": build_s, "objective": opts.objective, "objective_value": ev.objective_value,
                     "hessian": opts.hessian, "control_points": opts.control_points,
+                    "linear_solver": ev.solver["linear_solver"],
                     "warm_start": (problems["draft"] or problems["warm"]).spec.warm if problems["warm"] else "",
                     "coarse_start": problems["coarse"].spec.warm if problems["coarse"] is not None else ""},
             initial_guess={"total_J": guess.energy.total_J, "objective_value": guess.objective_value,
@@ -295,6 +297,7 @@ class Predictor:
         ev = evaluate(bound, spline, P)
         status = str(stats.get("return_status", "unknown"))
         ev.solver = {"status": status, "start": k, "iterations": phase_iterations,
+                     "linear_solver": str(stats.get("linear_solver", "mumps")),
                      "state": SolverState(states["full"], states.get("coarse")) if "full" in states else None,
                      "converged": bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"}
         return ev, sum(phase_iterations.values())

@@ -53,14 +53,17 @@ def test_auto_mode_compiles_in_the_background_while_the_vm_serves(kernel_cache, 
     assert nlp.compiled == ()                                   # the VM serves this build
     assert time.perf_counter() - t0 < 20                        # and it did not wait for a compiler
     folder = kernel_cache / "kernels"
-    under_way = {p.stem for p in folder.glob("*.lock")} | {p.stem for p in folder.glob("*.so")}
+
+    def libraries() -> list[Path]:                              # the kernels' (the linear solver's kkt-* beside them)
+        return [p for p in folder.glob("*.so") if not p.name.startswith("kkt-")]
+    under_way = {p.stem for p in folder.glob("*.lock")} | {p.stem for p in libraries()}
     failed = {p.name: p.read_text(errors="replace") for p in folder.glob("*.log")}
     assert len(under_way) == len(COMPILED), (sorted(p.name for p in folder.iterdir()), failed)  # one detached
     # compile per kernel, under way (a small one may be done); a failed one would have left its reason
     deadline = time.time() + 600
-    while time.time() < deadline and len(list(folder.glob("*.so"))) < len(COMPILED):
+    while time.time() < deadline and len(libraries()) < len(COMPILED):
         time.sleep(1.0)
-    assert len(list(folder.glob("*.so"))) == len(COMPILED), sorted(p.name for p in folder.iterdir())
+    assert len(libraries()) == len(COMPILED), sorted(p.name for p in folder.iterdir())
     deadline = time.time() + 30                                 # each job removes its lock and source last
     while time.time() < deadline and (list(folder.glob("*.lock")) or list(folder.glob("*.c"))):
         time.sleep(0.2)

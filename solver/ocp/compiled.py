@@ -29,7 +29,8 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["kernels", "available", "cache_dir", "compiler", "mode", "library", "compile_now", "FLAGS", "MODES"]
+__all__ = ["kernels", "available", "cache_dir", "compiler", "mode", "library", "compile_now", "compile_source", "FLAGS",
+           "MODES"]
 
 FLAGS = ("-O1", "-shared", "-fPIC")
 MODES = ("auto", "compiled", "vm")
@@ -169,6 +170,23 @@ def compile_now(jobs: list[tuple[ca.Function, Path]], cc: tuple[str, str] | None
             failed.append(f"{path.name}: {err[-400:] or f'exit code {proc.returncode}'}")
     if failed:
         raise RuntimeError("compiling kernels failed: " + "; ".join(failed))
+
+
+def compile_source(text: str, path: Path, flags: tuple[str, ...], cc: tuple[str, str]) -> None:
+    """Compile the C source `text` into the library `path` now and wait (cc_job.py: atomic, so processes that
+    compile the same library at once each leave a whole file); raises RuntimeError on a failure."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    src = path.parent / f"{path.stem}_{uuid.uuid4().hex}.c"
+    src.write_text(text, encoding="utf-8")
+    try:
+        run = subprocess.run([sys.executable, "-I", str(_JOB), cc[0], str(src), str(path), *flags],
+                             stdin=subprocess.DEVNULL, capture_output=True)
+    except OSError as e:
+        src.unlink(missing_ok=True)
+        raise RuntimeError(f"compiling {path.name} failed: {e}") from e
+    if run.returncode != 0 or not path.is_file():
+        err = run.stderr.decode(errors="replace").strip()
+        raise RuntimeError(f"compiling {path.name} failed: {err[-400:] or f'exit code {run.returncode}'}")
 
 
 def _compile_in_background(build: Callable[[], ca.Function], path: Path, cc: tuple[str, str]) -> None:

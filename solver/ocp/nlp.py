@@ -34,6 +34,7 @@ from ..dynamics import LOAD_PARAMS
 from ..energy import heat_coefficients, trapezoid_weights
 from ..model import Model
 from ..params import layout, values
+from . import linsol
 from .kernels import sample_kernels
 from .spec import ProblemSpec
 
@@ -92,10 +93,13 @@ Report = Callable[[int, float, Callable[[], float]], bool]
 
 
 def nlp_for(model: Model, spec: ProblemSpec) -> NLP:
-    """The NLP of `spec` for `model`'s layout, built once per layout, spec and set of compiled kernels (every body
-    of the family shares it; once a background compile lands, the next call builds it anew on the compiled C)."""
+    """The NLP of `spec` for `model`'s layout, built once per layout, spec, set of compiled kernels and linear
+    solver (every body of the family shares it; once a background compile lands, the next call builds it anew on
+    the compiled C)."""
     found = sample_kernels(model, spec.structure, spec.objective).compiled()
-    return cached(layout(model).key, ("nlp", spec, tuple(sorted(found))), lambda: NLP(model, spec, found))
+    solver = linsol.name()
+    return cached(layout(model).key, ("nlp", spec, tuple(sorted(found)), solver),
+                  lambda: NLP(model, spec, found, solver))
 
 
 def _dm(a: sps.spmatrix | np.ndarray) -> ca.DM:
@@ -127,8 +131,10 @@ _active = threading.local()          # .state: the _SolveState of the solve runn
 class NLP:
     """One NLP structure (ProblemSpec) for one model's numbers: kernels, derivative functions, the IPOPT solver."""
 
-    def __init__(self, model: Model, spec: ProblemSpec, compiled: dict[str, ca.Function] | None = None) -> None:
+    def __init__(self, model: Model, spec: ProblemSpec, compiled: dict[str, ca.Function] | None = None,
+                 linear_solver: str = "mumps") -> None:
         self.spec = spec
+        self.linear_solver = linear_solver                  # "structured" (ocp/linsol.py, kkt.c) or "mumps"
         n, N, ncp = model.n_dof, spec.n_samples, spec.n_control
         self.metabolic = spec.objective == "metabolic"
         self.spline = BSpline(spec.duration, ncp)
@@ -148,14 +154,24 @@ class NLP:
         self.nw = self.kernels.node_val.size1_in(0)
         self._linear_maps()
         self._functions()
-        self.solvers = SolverPool(self._make_solver)
+        self.solvers = SolverPool(lambda: self._make_solver(self.linear_solver))
+        self._mumps: SolverPool | None = None          # MUMPS instances, where the structured solver failed a solve
+        self._mumps_lock = threading.Lock()
 
-    def _make_solver(self) -> tuple[ca.Function, _IterationCallback]:
+    def _make_solver(self, linear_solver: str = "mumps") -> tuple[ca.Function, _IterationCallback]:
         """An IPOPT instance with its own iteration callback (both kept alive together)."""
         callback = _IterationCallback(self.nx, self.g_fun.size1_out(0), self.n_params)
-        solver = ca.nlpsol("santos", "ipopt", {"x": self._X, "p": self._p, "f": self._f, "g": self._g},
-                           self._options(callback))
+        opts = self._options(callback)
+        if linear_solver == "structured":
+            opts["ipopt"].update(linsol.ipopt_options())
+        solver = ca.nlpsol("santos", "ipopt", {"x": self._X, "p": self._p, "f": self._f, "g": self._g}, opts)
         return solver, callback
+
+    def _mumps_pool(self) -> SolverPool:
+        with self._mumps_lock:
+            if self._mumps is None:
+                self._mumps = SolverPool(self._make_solver)
+            return self._mumps
 
     # ---- construction ----------------------------------------------------------------------------------
     def _linear_maps(self) -> None:
@@ -328,12 +344,25 @@ class NLP:
                 return float(np.max(np.r_[0.0, lbg - g, g - ubg, lbx - x, x - ubx]))
             return report(it, f, infeasibility) is not False
 
-        state = _SolveState(on_iteration if report is not None else None)
-        outer, _active.state = getattr(_active, "state", None), state
+        structured = self.linear_solver == "structured"
+        # the structured solver's leading unknowns: the control points IPOPT keeps (it drops the fixed ones)
+        lead = self.nP - int(np.count_nonzero(lbx[:self.nP] == ubx[:self.nP]))
+        pool = self.solvers
+        outer = getattr(_active, "state", None)
         try:
-            with self.solvers.checkout() as (solver, _):
-                sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **start)
-                stats = dict(solver.stats())
+            while True:
+                state = _SolveState(on_iteration if report is not None else None)
+                _active.state = state
+                if structured:
+                    linsol.set_lead(lead)
+                with pool.checkout() as (solver, _):
+                    sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **start)
+                    stats = dict(solver.stats())
+                if not (structured and linsol.errors()):
+                    break
+                # a KKT system without the structure kkt.c is for: solved again, with MUMPS
+                structured, pool = False, self._mumps_pool()
+            stats["linear_solver"] = "structured" if structured else "mumps"
         finally:
             _active.state = outer
         x = np.array(sol["x"]).ravel()

@@ -1,0 +1,600 @@
+/* SPDX-License-Identifier: GPL-3.0-or-later
+ *
+ * IPOPT's linear solver for the prediction's KKT systems: a block elimination that knows their structure.
+ *
+ * IPOPT's search direction solves the augmented system K d = r, K symmetric indefinite, ordered
+ * [x (fixed variables removed), slacks, equality multipliers, inequality multipliers]. In the prediction's NLP
+ * (ocp/nlp.py) the first `lead` unknowns, the free B-spline control points, couple to everything; every other
+ * unknown belongs to a small local block (a sample's split variables with that sample's torque and power rows'
+ * multipliers, a joint-limit row's slack and multiplier, ...) that couples to no other block. This library
+ * eliminates the local blocks (each factorised dense with Bunch-Kaufman pivoting), forms the Schur complement on
+ * the control points and the unknowns that are blocks of their own (the rest ties' multipliers), factorises that
+ * dense, and counts the inertia from both (Sylvester/Haynsworth): IPOPT's inertia test gets exact counts.
+ *
+ * It is loaded by IPOPT through its Pardiso interface (linear_solver "pardiso", pardisolib this library): the
+ * entry points pardisoinit, pardiso and pardiso_ipopt_newinterface are Pardiso's. Phases: 11 analysis, 22
+ * numerical factorisation (IPARM[22] the negative eigenvalues, IPARM[21] the positive), 33 solve (the solution
+ * overwrites B, as IPOPT sets IPARM[5] = 1), -1 release. The matrix is CSR, 1-based, upper triangle.
+ * santos_kkt_lead(n) sets the leading count for the solves started afterwards in the calling thread (ocp/linsol.py
+ * sets it before each IPOPT call; IPOPT analyses the matrix in the thread that runs the solve).
+ *
+ * Pure C99, no BLAS: compiled once per machine into the user cache (ocp/linsol.py); where no compiler exists
+ * IPOPT keeps MUMPS.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#if defined(_WIN32)
+#define EXPORT __declspec(dllexport)
+#else
+#define EXPORT __attribute__((visibility("default")))
+#endif
+#if defined(_MSC_VER)
+#define TLS __declspec(thread)
+#else
+#define TLS _Thread_local
+#endif
+
+#define DENSE_SUPPORT 16        /* supports from this size on: members coupled to most of it in one dense product */
+#define MAX_BLOCK 64            /* a local block larger than this: not the structure this solver is for */
+#define ERR_STRUCTURE (-11)     /* Pardiso's error codes: -7 singular is IPOPT's "singular"; others are fatal */
+#define ERR_MEMORY (-2)
+#define ERR_SINGULAR (-4)
+
+static TLS int lead_next = 0;
+static TLS int errors = 0;     /* calls that failed for a reason other than a singular matrix, in this thread */
+
+/* The leading count for the solves this thread starts next; clears the error count. */
+EXPORT void santos_kkt_lead(int n) { lead_next = n; errors = 0; }
+/* The calls that failed since santos_kkt_lead in this thread (a structure this solver is not for, no memory):
+   the caller solves again with MUMPS. */
+EXPORT int santos_kkt_errors(void) { return errors; }
+EXPORT int santos_kkt_version(void) { return 1; }
+EXPORT void pardiso_ipopt_newinterface(void) {}
+
+/* ---- dense symmetric indefinite LDL^T with Bunch-Kaufman pivoting ---------------------------------------- */
+/* A: n x n, the lower triangle used, column-major (element (i, j), i >= j, at A[j * n + i]; a symmetric A
+   filled whole may be read either way), and overwritten by L (unit, below the diagonal) and D (1x1 and 2x2
+   blocks on the diagonal and first subdiagonal), so that P A P^T = L D L^T with perm[i] the original index of
+   position i. kind[k] = 1 (1x1 pivot), 2 (first of a 2x2), 0 (second of a 2x2). Counts D's positive and
+   negative eigenvalues. Returns 0, or 1 where a pivot is exactly zero (singular). */
+static void sym_swap(double *A, int n, int r, int s) {
+    /* the symmetric interchange of indices r < s, lower storage (rows of L left of r included) */
+    double t;
+    for (int j = 0; j < r; ++j) { t = A[j * n + r]; A[j * n + r] = A[j * n + s]; A[j * n + s] = t; }
+    for (int j = r + 1; j < s; ++j) { t = A[r * n + j]; A[r * n + j] = A[j * n + s]; A[j * n + s] = t; }
+    t = A[r * n + r]; A[r * n + r] = A[s * n + s]; A[s * n + s] = t;
+    for (int i = s + 1; i < n; ++i) { t = A[r * n + i]; A[r * n + i] = A[s * n + i]; A[s * n + i] = t; }
+}
+
+static int ldl_bk(double *A, int n, int *perm, signed char *kind, int *pos, int *neg) {
+    const double alpha = (1.0 + sqrt(17.0)) / 8.0;
+    int singular = 0;
+    for (int i = 0; i < n; ++i) perm[i] = i;
+    int k = 0;
+    while (k < n) {
+        int kstep = 1, kp = k;
+        double absakk = fabs(A[k * n + k]), colmax = 0.0;
+        int imax = k;
+        for (int i = k + 1; i < n; ++i) {
+            double v = fabs(A[k * n + i]);
+            if (v > colmax) { colmax = v; imax = i; }
+        }
+        if (absakk == 0.0 && colmax == 0.0) {
+            singular = 1;
+            kind[k] = 1;
+            ++k;
+            continue;
+        }
+        if (absakk < alpha * colmax) {
+            double rowmax = 0.0;
+            for (int j = k; j < imax; ++j) { double v = fabs(A[j * n + imax]); if (v > rowmax) rowmax = v; }
+            for (int i = imax + 1; i < n; ++i) { double v = fabs(A[imax * n + i]); if (v > rowmax) rowmax = v; }
+            if (absakk >= alpha * colmax * (colmax / rowmax)) kp = k;
+            else if (fabs(A[imax * n + imax]) >= alpha * rowmax) kp = imax;
+            else { kp = imax; kstep = 2; }
+        }
+        int kk = k + kstep - 1;
+        if (kp != kk) {
+            sym_swap(A, n, kk, kp);
+            int t = perm[kk]; perm[kk] = perm[kp]; perm[kp] = t;
+        }
+        if (kstep == 1) {
+            double d = A[k * n + k];
+            kind[k] = 1;
+            if (d > 0) ++*pos; else if (d < 0) ++*neg;
+            if (d == 0.0) { singular = 1; ++k; continue; }
+            double r = 1.0 / d;
+            for (int j = k + 1; j < n; ++j) {
+                double ljd = A[k * n + j];
+                if (ljd == 0.0) continue;
+                double lj = ljd * r;
+                for (int i = j; i < n; ++i) A[j * n + i] -= A[k * n + i] * lj;
+            }
+            for (int i = k + 1; i < n; ++i) A[k * n + i] *= r;
+        } else {
+            double a = A[k * n + k], b = A[k * n + k + 1], c = A[(k + 1) * n + k + 1];
+            double det = a * c - b * b;
+            kind[k] = 2; kind[k + 1] = 0;
+            if (det < 0) { ++*pos; ++*neg; }
+            else if (det > 0) { if (a + c > 0) *pos += 2; else *neg += 2; }
+            if (det == 0.0) { singular = 1; k += 2; continue; }
+            double ia = c / det, ib = -b / det, ic = a / det;      /* D^-1 */
+            for (int j = k + 2; j < n; ++j) {
+                double w1 = A[k * n + j], w2 = A[(k + 1) * n + j];
+                double l1 = w1 * ia + w2 * ib, l2 = w1 * ib + w2 * ic;
+                if (l1 == 0.0 && l2 == 0.0) continue;
+                for (int i = j; i < n; ++i) A[j * n + i] -= A[k * n + i] * l1 + A[(k + 1) * n + i] * l2;
+            }
+            for (int i = k + 2; i < n; ++i) {
+                double w1 = A[k * n + i], w2 = A[(k + 1) * n + i];
+                A[k * n + i] = w1 * ia + w2 * ib;
+                A[(k + 1) * n + i] = w1 * ib + w2 * ic;
+            }
+        }
+        k += kstep;
+    }
+    return singular;
+}
+
+/* x := A^-1 x for the factors of ldl_bk; work: n values. */
+static void ldl_solve(const double *F, int n, const int *perm, const signed char *kind, double *x, double *work) {
+    for (int i = 0; i < n; ++i) work[i] = x[perm[i]];
+    for (int j = 0; j < n; ++j) {                       /* L z = y, column by column (2x2 pivots: both columns) */
+        if (kind[j] == 2) {
+            double z1 = work[j], z2 = work[j + 1];
+            for (int i = j + 2; i < n; ++i) work[i] -= F[j * n + i] * z1 + F[(j + 1) * n + i] * z2;
+            ++j;
+        } else {
+            double z = work[j];
+            for (int i = j + 1; i < n; ++i) work[i] -= F[j * n + i] * z;
+        }
+    }
+    for (int k = 0; k < n; ++k) {                       /* D w = z */
+        if (kind[k] == 2) {
+            double a = F[k * n + k], b = F[k * n + k + 1], c = F[(k + 1) * n + k + 1], det = a * c - b * b;
+            double z1 = work[k], z2 = work[k + 1];
+            work[k] = (c * z1 - b * z2) / det;
+            work[k + 1] = (a * z2 - b * z1) / det;
+            ++k;
+        } else {
+            work[k] = F[k * n + k] != 0.0 ? work[k] / F[k * n + k] : 0.0;
+        }
+    }
+    for (int j = n - 1; j >= 0; --j) {                  /* L^T v = w */
+        if (kind[j] == 0) {                             /* the second of a 2x2: its pair is j - 1 */
+            double s1 = work[j - 1], s2 = work[j];
+            for (int i = j + 1; i < n; ++i) { s1 -= F[(j - 1) * n + i] * work[i]; s2 -= F[j * n + i] * work[i]; }
+            work[j - 1] = s1; work[j] = s2;
+            --j;
+        } else {
+            double s = work[j];
+            for (int i = j + 1; i < n; ++i) s -= F[j * n + i] * work[i];
+            work[j] = s;
+        }
+    }
+    for (int i = 0; i < n; ++i) x[perm[i]] = work[i];
+}
+
+/* ---- the analysed structure --------------------------------------------------------------------------------- */
+typedef struct {
+    int n, nnz, nG;
+    int *gidx;               /* unknown -> index in the dense part, or -1 */
+    int *blk, *bpos;         /* unknown -> its local block and position there, or -1 */
+    int nb;
+    int *bstart, *bmem;      /* block b's unknowns: bmem[bstart[b] .. bstart[b + 1]) */
+    int *foff, *poff;        /* block b's factor at factors + foff[b] (s x s), perm/kind at + poff[b] */
+    /* the matrix's entries by kind: G-G (into S), local-local (into a block), coupling (local unknown, G index) */
+    int ngg, *gg_e, *gg_a, *gg_b;
+    int nll, *ll_e, *ll_off, *ll_offT;
+    int ncp, *cp_e, *cp_u, *cp_g;          /* coupling entries, sorted by unknown */
+    int *ustart;                            /* unknown u's coupling entries: [ustart[u], ustart[u + 1]) */
+    int ngrp, *grp_start, *grp_blocks;      /* groups of blocks sharing their support in G */
+    int *rstart, *rcols;                    /* group g's support: rcols[rstart[g] .. rstart[g + 1]) */
+    int *cp_r;                              /* coupling entry -> position of its G index in its group's support */
+    int max_s, max_r, max_grp_rows;
+    double *S, *factors, *Sw;               /* S: nG x nG; Sw: work */
+    int *Sperm, *perm;
+    signed char *Skind, *kind;
+    double *Y, *U, *work, *xg;              /* block work: Y (s x r), U (r x r) */
+    double *Ad, *Yd;                        /* group work: the dense members' C and Y rows (rows x r each) */
+    int factored;
+} Kkt;
+
+static void kkt_free(Kkt *k) {
+    if (!k) return;
+    void *ptrs[] = {k->gidx, k->blk, k->bpos, k->bstart, k->bmem, k->foff, k->poff, k->gg_e, k->gg_a, k->gg_b,
+                    k->ll_e, k->ll_off, k->ll_offT, k->cp_e, k->cp_u, k->cp_g, k->ustart, k->grp_start,
+                    k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->Sw, k->Sperm, k->perm,
+                    k->Skind, k->kind, k->Y, k->U, k->work, k->xg, k->Ad, k->Yd};
+    for (size_t i = 0; i < sizeof ptrs / sizeof *ptrs; ++i) free(ptrs[i]);
+    free(k);
+}
+
+static int find(int *parent, int i) {
+    while (parent[i] != i) { parent[i] = parent[parent[i]]; i = parent[i]; }
+    return i;
+}
+
+/* blocks ordered by their support (length, then entries), so that equal supports are neighbours */
+static TLS const int *sort_rstart, *sort_rcols;
+static int cmp_support(const void *pa, const void *pb) {
+    int a = *(const int *)pa, b = *(const int *)pb;
+    int la = sort_rstart[a + 1] - sort_rstart[a], lb = sort_rstart[b + 1] - sort_rstart[b];
+    if (la != lb) return la < lb ? -1 : 1;
+    const int *ra = sort_rcols + sort_rstart[a], *rb = sort_rcols + sort_rstart[b];
+    for (int i = 0; i < la; ++i) if (ra[i] != rb[i]) return ra[i] < rb[i] ? -1 : 1;
+    return a < b ? -1 : a > b;
+}
+static int cmp_int(const void *pa, const void *pb) {
+    int a = *(const int *)pa, b = *(const int *)pb;
+    return a < b ? -1 : a > b;
+}
+
+#define ALLOC(p, count) do { (p) = calloc((size_t)(count) > 0 ? (size_t)(count) : 1, sizeof *(p)); \
+                             if (!(p)) { kkt_free(k); return ERR_MEMORY; } } while (0)
+
+static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
+    Kkt *k = calloc(1, sizeof *k);
+    if (!k) return ERR_MEMORY;
+    int nnz = ia[n] - 1;
+    k->n = n; k->nnz = nnz;
+    if (lead < 0 || lead > n) lead = 0;
+    /* local blocks: the connected components of the graph without the leading unknowns */
+    int *parent;
+    ALLOC(parent, n);
+    for (int i = 0; i < n; ++i) parent[i] = i;
+    for (int i = 0; i < n; ++i)
+        for (int e = ia[i] - 1; e < ia[i + 1] - 1; ++e) {
+            int j = ja[e] - 1;
+            if (i < lead || j < lead || i == j) continue;
+            int a = find(parent, i), b = find(parent, j);
+            if (a != b) parent[a < b ? b : a] = a < b ? a : b;
+        }
+    int *size;
+    ALLOC(size, n);
+    for (int i = lead; i < n; ++i) ++size[find(parent, i)];
+    ALLOC(k->gidx, n); ALLOC(k->blk, n); ALLOC(k->bpos, n);
+    int nG = 0;
+    for (int i = 0; i < n; ++i) k->gidx[i] = k->blk[i] = k->bpos[i] = -1;
+    for (int i = 0; i < n; ++i)                 /* the dense part: the leading unknowns, then singletons */
+        if (i < lead || size[find(parent, i)] == 1) k->gidx[i] = nG++;
+    k->nG = nG;
+    int nb = 0;
+    int *root_block;
+    ALLOC(root_block, n);
+    for (int i = 0; i < n; ++i) root_block[i] = -1;
+    for (int i = lead; i < n; ++i) {
+        if (k->gidx[i] >= 0) continue;
+        int r = find(parent, i);
+        if (root_block[r] < 0) root_block[r] = nb++;
+        k->blk[i] = root_block[r];
+    }
+    k->nb = nb;
+    ALLOC(k->bstart, nb + 1);
+    for (int i = 0; i < n; ++i) if (k->blk[i] >= 0) ++k->bstart[k->blk[i] + 1];
+    int max_s = 0;
+    for (int b = 0; b < nb; ++b) {
+        if (k->bstart[b + 1] > max_s) max_s = k->bstart[b + 1];
+        k->bstart[b + 1] += k->bstart[b];
+    }
+    k->max_s = max_s;
+    free(parent); free(size); free(root_block);
+    if (max_s > MAX_BLOCK) { kkt_free(k); return ERR_STRUCTURE; }
+    ALLOC(k->bmem, k->bstart[nb] + 1);
+    {
+        int *fill;
+        ALLOC(fill, nb + 1);
+        for (int i = 0; i < n; ++i) if (k->blk[i] >= 0) {
+            int b = k->blk[i];
+            k->bpos[i] = fill[b];
+            k->bmem[k->bstart[b] + fill[b]++] = i;
+        }
+        free(fill);
+    }
+    ALLOC(k->foff, nb + 1); ALLOC(k->poff, nb + 1);
+    for (int b = 0; b < nb; ++b) {
+        int s = k->bstart[b + 1] - k->bstart[b];
+        k->foff[b + 1] = k->foff[b] + s * s;
+        k->poff[b + 1] = k->poff[b] + s;
+    }
+    /* the entries by kind */
+    int ngg = 0, nll = 0, ncp = 0;
+    for (int i = 0; i < n; ++i)
+        for (int e = ia[i] - 1; e < ia[i + 1] - 1; ++e) {
+            int j = ja[e] - 1, gi = k->gidx[i] >= 0, gj = k->gidx[j] >= 0;
+            if (gi && gj) ++ngg;
+            else if (!gi && !gj) {
+                if (k->blk[i] != k->blk[j]) { kkt_free(k); return ERR_STRUCTURE; }
+                ++nll;
+            } else ++ncp;
+        }
+    ALLOC(k->gg_e, ngg); ALLOC(k->gg_a, ngg); ALLOC(k->gg_b, ngg);
+    ALLOC(k->ll_e, nll); ALLOC(k->ll_off, nll); ALLOC(k->ll_offT, nll);
+    ALLOC(k->cp_e, ncp); ALLOC(k->cp_u, ncp); ALLOC(k->cp_g, ncp); ALLOC(k->cp_r, ncp);
+    ALLOC(k->ustart, n + 1);
+    for (int i = 0; i < n; ++i)
+        for (int e = ia[i] - 1; e < ia[i + 1] - 1; ++e) {
+            int j = ja[e] - 1;
+            if (k->gidx[i] < 0 && k->gidx[j] >= 0) ++k->ustart[i + 1];
+            else if (k->gidx[i] >= 0 && k->gidx[j] < 0) ++k->ustart[j + 1];
+        }
+    for (int i = 0; i < n; ++i) k->ustart[i + 1] += k->ustart[i];
+    {
+        int *fill;
+        ALLOC(fill, n);
+        ngg = nll = 0;
+        for (int i = 0; i < n; ++i)
+            for (int e = ia[i] - 1; e < ia[i + 1] - 1; ++e) {
+                int j = ja[e] - 1, gi = k->gidx[i], gj = k->gidx[j];
+                if (gi >= 0 && gj >= 0) { k->gg_e[ngg] = e; k->gg_a[ngg] = gi; k->gg_b[ngg++] = gj; }
+                else if (gi < 0 && gj < 0) {
+                    int b = k->blk[i], s = k->bstart[b + 1] - k->bstart[b];
+                    int p = k->bpos[i], q = k->bpos[j];
+                    int lo = p > q ? p : q, hi = p > q ? q : p;        /* lower triangle: row lo, column hi */
+                    k->ll_e[nll] = e;
+                    k->ll_off[nll] = k->foff[b] + lo * s + hi;
+                    k->ll_offT[nll++] = p == q ? -1 : k->foff[b] + hi * s + lo;
+                } else {
+                    int u = gi < 0 ? i : j, g = gi < 0 ? gj : gi;
+                    int c = k->ustart[u] + fill[u]++;
+                    k->cp_e[c] = e; k->cp_u[c] = u; k->cp_g[c] = g;
+                }
+            }
+        free(fill);
+    }
+    k->ngg = ngg; k->nll = nll; k->ncp = k->ustart[n];
+    /* each block's support in G, and the groups of equal supports */
+    int *bs, *bc;
+    ALLOC(bs, nb + 1);
+    for (int b = 0; b < nb; ++b) {
+        int cnt = 0;
+        for (int m = k->bstart[b]; m < k->bstart[b + 1]; ++m) cnt += k->ustart[k->bmem[m] + 1] - k->ustart[k->bmem[m]];
+        bs[b + 1] = bs[b] + cnt;
+    }
+    ALLOC(bc, bs[nb] + 1);
+    int *rs, *rc;
+    ALLOC(rs, nb + 1);
+    for (int b = 0; b < nb; ++b) {                  /* sorted, unique */
+        int at = bs[b];
+        for (int m = k->bstart[b]; m < k->bstart[b + 1]; ++m)
+            for (int c = k->ustart[k->bmem[m]]; c < k->ustart[k->bmem[m] + 1]; ++c) bc[at++] = k->cp_g[c];
+        qsort(bc + bs[b], (size_t)(at - bs[b]), sizeof(int), cmp_int);
+        int len = 0;
+        for (int r = bs[b]; r < at; ++r) if (r == bs[b] || bc[r] != bc[r - 1]) bc[bs[b] + len++] = bc[r];
+        rs[b + 1] = rs[b] + len;
+    }
+    ALLOC(rc, rs[nb] + 1);
+    for (int b = 0; b < nb; ++b) memcpy(rc + rs[b], bc + bs[b], sizeof(int) * (size_t)(rs[b + 1] - rs[b]));
+    free(bs); free(bc);
+    int *order;
+    ALLOC(order, nb + 1);
+    for (int b = 0; b < nb; ++b) order[b] = b;
+    sort_rstart = rs; sort_rcols = rc;
+    qsort(order, (size_t)nb, sizeof(int), cmp_support);
+    ALLOC(k->grp_start, nb + 1); ALLOC(k->grp_blocks, nb + 1); ALLOC(k->rstart, nb + 1);
+    int ngrp = 0, nr = 0;
+    for (int t = 0; t < nb; ++t) {
+        int b = order[t];
+        int len = rs[b + 1] - rs[b], prev = t ? order[t - 1] : -1;
+        if (t == 0 || rs[prev + 1] - rs[prev] != len ||
+            memcmp(rc + rs[prev], rc + rs[b], sizeof(int) * (size_t)len) != 0) {
+            k->grp_start[ngrp] = t;
+            k->rstart[ngrp] = nr;
+            nr += rs[b + 1] - rs[b];
+            ++ngrp;
+        }
+        k->grp_blocks[t] = b;
+    }
+    k->grp_start[ngrp] = nb;
+    k->rstart[ngrp] = nr;
+    k->ngrp = ngrp;
+    ALLOC(k->rcols, nr + 1);
+    int max_r = 0, max_rows = 0;
+    for (int g = 0; g < ngrp; ++g) {
+        int b = k->grp_blocks[k->grp_start[g]], len = rs[b + 1] - rs[b];
+        memcpy(k->rcols + k->rstart[g], rc + rs[b], sizeof(int) * (size_t)len);
+        if (len > max_r) max_r = len;
+        int rows = 0;
+        for (int t = k->grp_start[g]; t < k->grp_start[g + 1]; ++t) {
+            int bb = k->grp_blocks[t];
+            rows += k->bstart[bb + 1] - k->bstart[bb];
+            /* each coupling entry's position in the group's support */
+            for (int m = k->bstart[bb]; m < k->bstart[bb + 1]; ++m)
+                for (int c = k->ustart[k->bmem[m]]; c < k->ustart[k->bmem[m] + 1]; ++c) {
+                    const int *hit = bsearch(&k->cp_g[c], k->rcols + k->rstart[g], (size_t)len, sizeof(int), cmp_int);
+                    k->cp_r[c] = (int)(hit - (k->rcols + k->rstart[g]));
+                }
+        }
+        if (rows > max_rows) max_rows = rows;
+    }
+    free(order); free(rs); free(rc);
+    k->max_r = max_r; k->max_grp_rows = max_rows;
+    ALLOC(k->S, (size_t)nG * nG); ALLOC(k->Sw, nG + 1); ALLOC(k->Sperm, nG + 1); ALLOC(k->Skind, nG + 1);
+    ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->perm, k->poff[nb] + 1); ALLOC(k->kind, k->poff[nb] + 1);
+    ALLOC(k->Y, (size_t)max_rows * max_r + 1);
+    ALLOC(k->Ad, (size_t)max_rows * max_r + 1); ALLOC(k->Yd, (size_t)max_rows * max_r + 1);
+    ALLOC(k->U, (size_t)max_r * max_r + 1); ALLOC(k->work, (n > max_r ? n : max_r) + MAX_BLOCK + 1);
+    ALLOC(k->xg, nG + 1);
+    *out = k;
+    return 0;
+}
+
+/* the numerical factorisation: returns 0 or ERR_SINGULAR; pos/neg: the inertia of the whole matrix */
+static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
+    int nG = k->nG, singular = 0;
+    *pos = *neg = 0;
+    memset(k->factors, 0, sizeof(double) * (size_t)k->foff[k->nb]);
+    for (int t = 0; t < k->nll; ++t) {
+        double v = a[k->ll_e[t]];
+        k->factors[k->ll_off[t]] += v;
+        if (k->ll_offT[t] >= 0) k->factors[k->ll_offT[t]] += v;
+    }
+    for (int b = 0; b < k->nb; ++b) {
+        int s = k->bstart[b + 1] - k->bstart[b];
+        singular |= ldl_bk(k->factors + k->foff[b], s, k->perm + k->poff[b], k->kind + k->poff[b], pos, neg);
+    }
+    if (singular) return ERR_SINGULAR;
+    double *S = k->S;
+    memset(S, 0, sizeof(double) * (size_t)nG * nG);
+    for (int t = 0; t < k->ngg; ++t) {
+        double v = a[k->gg_e[t]];
+        int i = k->gg_a[t], j = k->gg_b[t];
+        S[i * nG + j] += v;
+        if (i != j) S[j * nG + i] += v;
+    }
+    /* per group: U = sum over its blocks of C_b^T K_b^-1 C_b on the group's support; S -= U */
+    for (int g = 0; g < k->ngrp; ++g) {
+        int r = k->rstart[g + 1] - k->rstart[g];
+        if (r == 0) continue;
+        const int *R = k->rcols + k->rstart[g];
+        double *U = k->U;
+        int nd = 0;                                          /* dense members kept in Ad, Yd */
+        memset(U, 0, sizeof(double) * (size_t)r * r);
+        for (int t = k->grp_start[g]; t < k->grp_start[g + 1]; ++t) {
+            int b = k->grp_blocks[t], s = k->bstart[b + 1] - k->bstart[b];
+            double *Y = k->Y;
+            /* Y = K_b^-1 C: the block's inverse M (s x s), then Y = M C over C's nonzeros */
+            double M[MAX_BLOCK * MAX_BLOCK];
+            for (int l = 0; l < s; ++l) {
+                double col[MAX_BLOCK];
+                for (int m = 0; m < s; ++m) col[m] = m == l;
+                ldl_solve(k->factors + k->foff[b], s, k->perm + k->poff[b], k->kind + k->poff[b], col, k->work);
+                for (int m = 0; m < s; ++m) M[m * s + l] = col[m];
+            }
+            memset(Y, 0, sizeof(double) * (size_t)s * r);
+            for (int l = 0; l < s; ++l) {
+                int u = k->bmem[k->bstart[b] + l];
+                for (int c = k->ustart[u]; c < k->ustart[u + 1]; ++c) {
+                    double v = a[k->cp_e[c]];
+                    int q = k->cp_r[c];
+                    for (int m = 0; m < s; ++m) Y[m * r + q] += M[m * s + l] * v;
+                }
+            }
+            /* U += C^T Y over C's nonzeros, the upper triangle (U's rows p, columns q >= p). A member coupled to
+               most of the support (a torque row's multiplier: every joint's control points) is kept for the dense
+               product below; the others update U row by row here */
+            for (int m = 0; m < s; ++m) {
+                int u = k->bmem[k->bstart[b] + m];
+                const double *y = Y + (size_t)m * r;
+                if (2 * (k->ustart[u + 1] - k->ustart[u]) >= r && r >= DENSE_SUPPORT) {
+                    double *ad = k->Ad + (size_t)nd * r;
+                    memset(ad, 0, sizeof(double) * (size_t)r);
+                    for (int c = k->ustart[u]; c < k->ustart[u + 1]; ++c) ad[k->cp_r[c]] += a[k->cp_e[c]];
+                    memcpy(k->Yd + (size_t)nd * r, y, sizeof(double) * (size_t)r);
+                    ++nd;
+                    continue;
+                }
+                for (int c = k->ustart[u]; c < k->ustart[u + 1]; ++c) {
+                    double v = a[k->cp_e[c]];
+                    int p0 = k->cp_r[c];
+                    double *Ur = U + (size_t)p0 * r;
+                    for (int q = p0; q < r; ++q) Ur[q] += v * y[q];
+                }
+            }
+        }
+        /* the dense members: U += Ad^T Yd, row by row of U, four members at a time (Yd stays in cache) */
+        for (int p = 0; p < r && nd; ++p) {
+            double *Ur = U + (size_t)p * r;
+            int m = 0;
+            for (; m + 4 <= nd; m += 4) {
+                const double *y0 = k->Yd + (size_t)m * r, *y1 = y0 + r, *y2 = y1 + r, *y3 = y2 + r;
+                double v0 = k->Ad[(size_t)m * r + p], v1 = k->Ad[(size_t)(m + 1) * r + p];
+                double v2 = k->Ad[(size_t)(m + 2) * r + p], v3 = k->Ad[(size_t)(m + 3) * r + p];
+                for (int q = p; q < r; ++q) Ur[q] += v0 * y0[q] + v1 * y1[q] + v2 * y2[q] + v3 * y3[q];
+            }
+            for (; m < nd; ++m) {
+                const double *y0 = k->Yd + (size_t)m * r;
+                double v0 = k->Ad[(size_t)m * r + p];
+                for (int q = p; q < r; ++q) Ur[q] += v0 * y0[q];
+            }
+        }
+        for (int p = 0; p < r; ++p) {
+            double *Sr = S + (size_t)R[p] * nG;
+            const double *Ur = U + (size_t)p * r;
+            for (int q = p; q < r; ++q) Sr[R[q]] -= Ur[q];
+            for (int q = 0; q < p; ++q) Sr[R[q]] -= U[(size_t)q * r + p];
+        }
+    }
+    singular |= ldl_bk(S, nG, k->Sperm, k->Skind, pos, neg);
+    return singular ? ERR_SINGULAR : 0;
+}
+
+/* x := K^-1 x */
+static void solve(Kkt *k, const double *a, double *x) {
+    double *xg = k->xg, col[MAX_BLOCK];
+    for (int i = 0; i < k->n; ++i) if (k->gidx[i] >= 0) xg[k->gidx[i]] = x[i];
+    for (int b = 0; b < k->nb; ++b) {                        /* local solves, and their share of the dense rhs */
+        int s = k->bstart[b + 1] - k->bstart[b];
+        const int *mem = k->bmem + k->bstart[b];
+        for (int m = 0; m < s; ++m) col[m] = x[mem[m]];
+        ldl_solve(k->factors + k->foff[b], s, k->perm + k->poff[b], k->kind + k->poff[b], col, k->work);
+        for (int m = 0; m < s; ++m)
+            for (int c = k->ustart[mem[m]]; c < k->ustart[mem[m] + 1]; ++c) xg[k->cp_g[c]] -= a[k->cp_e[c]] * col[m];
+    }
+    ldl_solve(k->S, k->nG, k->Sperm, k->Skind, xg, k->work);
+    for (int b = 0; b < k->nb; ++b) {                        /* back to the local unknowns */
+        int s = k->bstart[b + 1] - k->bstart[b];
+        const int *mem = k->bmem + k->bstart[b];
+        for (int m = 0; m < s; ++m) {
+            double v = x[mem[m]];
+            for (int c = k->ustart[mem[m]]; c < k->ustart[mem[m] + 1]; ++c) v -= a[k->cp_e[c]] * xg[k->cp_g[c]];
+            col[m] = v;
+        }
+        ldl_solve(k->factors + k->foff[b], s, k->perm + k->poff[b], k->kind + k->poff[b], col, k->work);
+        for (int m = 0; m < s; ++m) x[mem[m]] = col[m];
+    }
+    for (int i = 0; i < k->n; ++i) if (k->gidx[i] >= 0) x[i] = xg[k->gidx[i]];
+}
+
+/* ---- Pardiso's entry points, as IPOPT calls them ------------------------------------------------------------- */
+typedef struct { Kkt *kkt; int lead; } Handle;
+
+EXPORT void pardisoinit(void *pt, const int *mtype, const int *solver, int *iparm, double *dparm, int *error) {
+    (void)mtype; (void)solver; (void)dparm;
+    void **p = (void **)pt;
+    p[0] = NULL;
+    for (int i = 0; i < 64; ++i) iparm[i] = 0;
+    *error = 0;
+}
+
+EXPORT void pardiso(void **pt, const int *maxfct, const int *mnum, const int *mtype, const int *phase, const int *n,
+                    const double *a, const int *ia, const int *ja, const int *perm, const int *nrhs, int *iparm,
+                    const int *msglvl, double *b, double *x, int *error, double *dparm) {
+    (void)maxfct; (void)mnum; (void)mtype; (void)perm; (void)msglvl; (void)x; (void)dparm;
+    Handle *h = (Handle *)pt[0];
+    *error = 0;
+    if (*phase < 0) {                                        /* release */
+        if (h) { kkt_free(h->kkt); free(h); pt[0] = NULL; }
+        return;
+    }
+    if (!h) {
+        h = calloc(1, sizeof *h);
+        if (!h) { *error = ERR_MEMORY; ++errors; return; }
+        pt[0] = h;
+    }
+    if (*phase == 11 || *phase == 12 || *phase == 13) {
+        kkt_free(h->kkt);
+        h->kkt = NULL;
+        h->lead = lead_next;
+        int rc = analyse(&h->kkt, *n, ia, ja, h->lead);
+        if (rc) { *error = rc; h->kkt = NULL; ++errors; return; }
+    }
+    Kkt *k = h->kkt;
+    if (!k) { *error = ERR_STRUCTURE; ++errors; return; }
+    if (*phase == 12 || *phase == 13 || *phase == 22 || *phase == 23) {
+        int pos = 0, neg = 0;
+        int rc = factorise(k, a, &pos, &neg);
+        k->factored = rc == 0;
+        iparm[13] = 0;                                       /* no perturbed pivots */
+        iparm[21] = pos;
+        iparm[22] = neg;
+        if (rc) { *error = rc; return; }
+    }
+    if (*phase == 13 || *phase == 23 || *phase == 33) {
+        if (!k->factored) { *error = ERR_SINGULAR; return; }
+        for (int r = 0; r < *nrhs; ++r) solve(k, a, b + (size_t)r * k->n);
+        iparm[6] = 0;                                        /* no iterative refinement steps */
+    }
+}

@@ -1,0 +1,121 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""IPOPT's linear solver for the prediction's NLPs: the structured block elimination of kkt.c where it is
+compiled, else MUMPS.
+
+kkt.c knows the KKT system's structure: the free control points lead and couple to everything, every other
+unknown sits in a small local block. It eliminates those blocks onto the control points and factorises the small
+dense system left, about 3 ms per factorisation of a paper example's full grid against MUMPS's 13-16 ms, with
+exact inertia counts for IPOPT (docs/performance.md). IPOPT loads it through its Pardiso interface.
+
+The library is compiled once per machine into the kernels' cache folder (compiled.cache_dir()), named by a
+sha256 of its source, the compiler's identity, the flags and the platform, and loaded into this process. The mode
+is SANTOS_LINEAR_SOLVER:
+    auto        (default) the structured solver where a C compiler exists (compiled on first use, about 1 s,
+                then cached), else MUMPS, silently;
+    structured  the structured solver, or an error where it cannot be compiled (benchmarks, tests);
+    mumps       always MUMPS.
+The two give the same optima on the paper's examples, in the same iterations, but not bit-identical iterates.
+A solve whose KKT system does not have the structure (kkt.c reports it) is solved again with MUMPS (ocp/nlp.py).
+"""
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import sys
+import threading
+from pathlib import Path
+
+from . import compiled
+
+__all__ = ["mode", "available", "ipopt_options", "set_lead", "errors", "name", "MODES", "FLAGS"]
+
+MODES = ("auto", "structured", "mumps")
+FLAGS = ("-O3", "-std=c11", "-shared", "-fPIC")
+VERSION = 1                                    # santos_kkt_version() of kkt.c
+_SOURCE = Path(__file__).with_name("kkt.c")
+_lock = threading.Lock()
+
+
+def mode() -> str:
+    """SANTOS_LINEAR_SOLVER, checked."""
+    value = os.environ.get("SANTOS_LINEAR_SOLVER", "auto").strip().lower() or "auto"
+    if value not in MODES:
+        raise ValueError(f"SANTOS_LINEAR_SOLVER={value!r}: expected one of {', '.join(MODES)}")
+    return value
+
+
+def _path(source: bytes, cc: tuple[str, str]) -> Path:
+    h = hashlib.sha256()
+    for part in (source, cc[1].encode(), " ".join(FLAGS).encode(), sys.platform.encode(), platform.machine().encode()):
+        h.update(part)
+        h.update(b"\0")
+    ext = ".dll" if sys.platform == "win32" else ".dylib" if sys.platform == "darwin" else ".so"
+    return compiled.cache_dir() / f"kkt-{h.hexdigest()[:32]}{ext}"
+
+
+@functools.lru_cache(maxsize=8)
+def _load(cc: tuple[str, str] | None, cache: str) -> tuple[Path, ctypes.CDLL] | str:
+    """(library, its handle), or why there is none."""
+    if cc is None:
+        return "no C compiler found (set CC, or install cc, gcc or clang)"
+    source = _SOURCE.read_bytes()
+    path = _path(source, cc)
+    try:
+        if not path.is_file():
+            compiled.compile_source(source.decode(), path, FLAGS, cc)
+        dll = ctypes.CDLL(str(path))
+        if dll.santos_kkt_version() != VERSION:
+            return f"{path.name} is not version {VERSION} of kkt.c"
+    except (OSError, RuntimeError) as e:
+        return str(e)
+    dll.santos_kkt_lead.argtypes = [ctypes.c_int]
+    dll.santos_kkt_lead.restype = None
+    dll.santos_kkt_errors.restype = ctypes.c_int
+    return path, dll
+
+
+def _library() -> tuple[Path, ctypes.CDLL] | None:
+    """The loaded library in this mode, or None for MUMPS; raises RuntimeError in "structured" mode without it."""
+    m = mode()
+    if m == "mumps":
+        return None
+    with _lock:
+        found = _load(compiled.compiler(), str(compiled.cache_dir()))
+    if isinstance(found, str):
+        if m == "structured":
+            raise RuntimeError(f"SANTOS_LINEAR_SOLVER=structured, but the structured solver is unavailable: {found}")
+        return None
+    return found
+
+
+def available() -> bool:
+    """Whether the structured solver serves in this mode."""
+    return _library() is not None
+
+
+def name() -> str:
+    """The linear solver that new NLPs use: "structured" or "mumps"."""
+    return "structured" if available() else "mumps"
+
+
+def ipopt_options() -> dict[str, str]:
+    """IPOPT's options for the structured solver, or none (MUMPS)."""
+    found = _library()
+    return {"linear_solver": "pardiso", "pardisolib": str(found[0])} if found else {}
+
+
+def set_lead(n: int) -> None:
+    """Tell the structured solver that the next IPOPT solve in this thread has `n` leading unknowns (the free
+    control points); clears its error count."""
+    found = _library()
+    if found:
+        found[1].santos_kkt_lead(int(n))
+
+
+def errors() -> int:
+    """The structured solver's failed calls in this thread since set_lead (0 with MUMPS)."""
+    found = _library()
+    return int(found[1].santos_kkt_errors()) if found else 0

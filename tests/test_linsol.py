@@ -1,0 +1,188 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The structured linear solver (solver/ocp/kkt.c through ocp/linsol.py): the library against numpy on KKT
+systems of the prediction's shape (solutions and inertia, 2x2 pivots, singular matrices, a structure it is not
+for), then real predictions: the same optimum as MUMPS, MUMPS again where a solve's structure does not fit, MUMPS
+where no compiler exists, and a bad SANTOS_LINEAR_SOLVER as an input error."""
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver.ocp import compiled, linsol
+from solver.predictor import Predictor
+from solver.task import Task
+
+ROOT = Path(__file__).resolve().parent.parent
+needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on this machine")
+QUICK = {"schema": "santos-task/1", "name": "reach", "duration": 1.0, "time_step": 0.05,
+         "waypoints": [{"time": 0.0, "position": [0.30, 0.0, 0.30]}, {"time": 1.0, "position": [0.35, 0.25, 0.25]}],
+         "loads": [{"link": 21, "point": "grip", "mass": 2.0}], "options": {"control_points": 6}}
+
+
+def _lib(monkeypatch) -> ctypes.CDLL:
+    monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
+    path = Path(linsol.ipopt_options()["pardisolib"])
+    lib = ctypes.CDLL(str(path))
+    lib.santos_kkt_lead.argtypes = [ctypes.c_int]
+    return lib
+
+
+def _kkt(rng: np.random.Generator, lead: int = 12, blocks: tuple[int, ...] = (6, 6, 2, 2, 6, 4), ties: int = 3,
+         zero_diagonals: bool = True) -> np.ndarray:
+    """A symmetric indefinite matrix of the prediction's KKT shape: `lead` leading unknowns coupled to all, local
+    blocks ([positive diagonal, rows; rows, 0]) coupled to random leading unknowns, and `ties` multipliers of their
+    own with a zero diagonal (the rest ties)."""
+    n = lead + sum(blocks) + ties
+    K = np.zeros((n, n))
+    A = rng.standard_normal((lead, lead))
+    K[:lead, :lead] = A @ A.T + 0.1 * np.eye(lead)
+    at = lead
+    for s in blocks:
+        nv = s // 2 + 1 if s > 2 else 1
+        B = np.zeros((s, s))
+        B[np.arange(nv), np.arange(nv)] = rng.uniform(0.01, 100.0, nv)
+        J = rng.standard_normal((s - nv, nv))
+        B[nv:, :nv], B[:nv, nv:] = J, J.T
+        if not zero_diagonals:
+            B[nv:, nv:] = -1e-8 * np.eye(s - nv)
+        K[at:at + s, at:at + s] = B
+        cols = rng.choice(lead, size=min(lead, 5), replace=False)
+        for r in range(s):
+            C = rng.standard_normal(len(cols)) * (rng.random(len(cols)) < 0.7)
+            K[at + r, cols], K[cols, at + r] = C, C
+        at += s
+    for t in range(ties):
+        row = np.zeros(lead)
+        row[[t, t + 1]] = [-1.0, 1.0]
+        K[at + t, :lead], K[:lead, at + t] = row, row
+    return K
+
+
+def _call(lib: ctypes.CDLL, K: np.ndarray, rhs: np.ndarray, lead: int) -> tuple[int, int, int, np.ndarray]:
+    """(error, positive, negative eigenvalues, solution) from phases 11, 22 and 33 on K's upper triangle."""
+    n = K.shape[0]
+    ia, ja, a = [1], [], []
+    for i in range(n):
+        for j in range(i, n):
+            if K[i, j] != 0.0 or i == j:
+                ja.append(j + 1)
+                a.append(K[i, j])
+        ia.append(len(ja) + 1)
+    ia_c, ja_c = (ctypes.c_int * len(ia))(*ia), (ctypes.c_int * len(ja))(*ja)
+    a_c = (ctypes.c_double * len(a))(*a)
+    pt = (ctypes.c_void_p * 64)()
+    iparm = (ctypes.c_int * 64)()
+    dparm = (ctypes.c_double * 64)()
+    err = ctypes.c_int(0)
+    one, mtype, nn = ctypes.c_int(1), ctypes.c_int(-2), ctypes.c_int(n)
+    lib.pardisoinit(pt, ctypes.byref(mtype), ctypes.byref(ctypes.c_int(0)), iparm, dparm, ctypes.byref(err))
+    lib.santos_kkt_lead(lead)
+    b = (ctypes.c_double * n)(*rhs)
+    x = (ctypes.c_double * n)()
+    results = []
+    for phase in (11, 22, 33, -1):
+        lib.pardiso(pt, ctypes.byref(one), ctypes.byref(one), ctypes.byref(mtype), ctypes.byref(ctypes.c_int(phase)),
+                    ctypes.byref(nn), a_c, ia_c, ja_c, None, ctypes.byref(one), iparm, ctypes.byref(ctypes.c_int(0)),
+                    b, x, ctypes.byref(err), dparm)
+        results.append(err.value)
+        if err.value:
+            break
+    error = next((e for e in results if e), 0)
+    return error, iparm[21], iparm[22], np.array(b[:])
+
+
+@needs_cc
+@pytest.mark.parametrize("seed", range(6))
+def test_the_library_solves_kkt_systems_and_counts_their_inertia(monkeypatch, seed):
+    lib = _lib(monkeypatch)
+    rng = np.random.default_rng(seed)
+    K = _kkt(rng, zero_diagonals=seed % 2 == 0)          # zero diagonals: 2x2 pivots in the local blocks
+    rhs = rng.standard_normal(K.shape[0])
+    error, pos, neg, x = _call(lib, K, rhs, lead=12)
+    assert error == 0
+    assert np.allclose(x, np.linalg.solve(K, rhs), rtol=1e-9, atol=1e-9)
+    ev = np.linalg.eigvalsh(K)
+    assert (pos, neg) == (int(np.sum(ev > 0)), int(np.sum(ev < 0)))
+    assert lib.santos_kkt_errors() == 0
+
+
+@needs_cc
+def test_an_indefinite_leading_block_gives_the_inertia_ipopt_corrects(monkeypatch):
+    lib = _lib(monkeypatch)
+    rng = np.random.default_rng(7)
+    K = _kkt(rng)
+    K[:12, :12] -= 30.0 * np.eye(12)                    # a nonconvex Hessian: IPOPT needs to see more negatives
+    error, pos, neg, x = _call(lib, K, np.ones(K.shape[0]), lead=12)
+    ev = np.linalg.eigvalsh(K)
+    assert error == 0 and (pos, neg) == (int(np.sum(ev > 0)), int(np.sum(ev < 0)))
+    assert np.allclose(K @ x, 1.0, atol=1e-8)
+
+
+@needs_cc
+def test_a_singular_matrix_and_a_structure_it_is_not_for_are_reported(monkeypatch):
+    lib = _lib(monkeypatch)
+    rng = np.random.default_rng(3)
+    K = _kkt(rng)
+    K[14, :] = K[:, 14] = 0.0                            # an unknown in no equation: singular
+    error, *_ = _call(lib, K, np.ones(K.shape[0]), lead=12)
+    assert error == -4 and lib.santos_kkt_errors() == 0  # singular: IPOPT's business (it perturbs), not a failure
+    dense = np.ones((80, 80)) + 80 * np.eye(80)          # one local block of 80 unknowns (lead 0): not its structure
+    error, *_ = _call(lib, dense, np.ones(80), lead=0)
+    assert error == -11 and lib.santos_kkt_errors() == 1
+
+
+@needs_cc
+def test_structured_and_mumps_predict_the_same_motion(monkeypatch):
+    monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
+    structured = Predictor().predict(Task.from_dict(QUICK), assessment=False)
+    monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "mumps")
+    mumps = Predictor().predict(Task.from_dict(QUICK), assessment=False)
+    assert structured.solver["linear_solver"] == "structured" and mumps.solver["linear_solver"] == "mumps"
+    assert structured.solver["success"] and mumps.solver["success"]
+    assert abs(structured.total_J - mumps.total_J) < 1e-3 * mumps.total_J
+    assert np.allclose(structured.q, mumps.q, atol=2e-3)
+
+
+@needs_cc
+def test_a_solve_whose_structure_does_not_fit_is_solved_again_with_mumps(monkeypatch):
+    monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
+    real = linsol.set_lead
+    monkeypatch.setattr(linsol, "set_lead", lambda n: real(0))      # no leading unknowns: one huge block
+    r = Predictor().predict(Task.from_dict(QUICK), assessment=False)
+    assert r.solver["success"] and r.solver["linear_solver"] == "mumps"
+
+
+def _cli(tmp_path: Path, env: dict) -> subprocess.CompletedProcess:
+    task = tmp_path / "task.json"
+    task.write_text(json.dumps(QUICK))
+    return subprocess.run([sys.executable, "-m", "solver", "predict", str(task), "-o", str(tmp_path / "r.json"),
+                           "--quiet"], cwd=ROOT, capture_output=True, text=True, env={**os.environ, **env})
+
+
+def test_without_a_compiler_mumps_serves(tmp_path):
+    r = _cli(tmp_path, {"SANTOS_LINEAR_SOLVER": "auto", "SANTOS_CACHE_DIR": str(tmp_path / "cache"),
+                        "CC": str(tmp_path / "no-cc")})
+    assert r.returncode == 0, r.stderr
+    solver = json.loads((tmp_path / "r.json").read_text())["solver"]
+    assert solver["success"] and solver["linear_solver"] == "mumps"
+
+
+@needs_cc
+def test_with_a_compiler_the_command_line_uses_the_structured_solver(tmp_path):
+    r = _cli(tmp_path, {"SANTOS_LINEAR_SOLVER": "auto", "SANTOS_CACHE_DIR": str(tmp_path / "cache")})
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "r.json").read_text())["solver"]["linear_solver"] == "structured"
+    assert list((tmp_path / "cache" / "kernels").glob("kkt-*"))       # compiled once, into the cache
+
+
+def test_a_bad_linear_solver_mode_is_an_input_error(tmp_path):
+    r = _cli(tmp_path, {"SANTOS_LINEAR_SOLVER": "fastest"})
+    assert r.returncode == 2 and "SANTOS_LINEAR_SOLVER='fastest'" in r.stderr and "auto, structured, mumps" in r.stderr
+    assert not (tmp_path / "r.json").exists()
