@@ -28,7 +28,7 @@ QUICK = {"schema": "santos-task/1", "name": "reach", "duration": 1.0, "time_step
 
 def _lib(monkeypatch) -> ctypes.CDLL:
     monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
-    path = Path(linsol.ipopt_options()["pardisolib"])
+    path = linsol.structured().path
     lib = ctypes.CDLL(str(path))
     lib.santos_kkt_lead.argtypes = [ctypes.c_int]
     return lib
@@ -153,10 +153,29 @@ def test_structured_and_mumps_predict_the_same_motion(monkeypatch):
 @needs_cc
 def test_a_solve_whose_structure_does_not_fit_is_solved_again_with_mumps(monkeypatch):
     monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
-    real = linsol.set_lead
-    monkeypatch.setattr(linsol, "set_lead", lambda n: real(0))      # no leading unknowns: one huge block
+    real = linsol.Structured.set_lead
+    monkeypatch.setattr(linsol.Structured, "set_lead", lambda self, n: real(self, 0))    # no leading unknowns: one
+    # huge block
     r = Predictor().predict(Task.from_dict(QUICK), assessment=False)
     assert r.solver["success"] and r.solver["linear_solver"] == "mumps"
+
+
+@needs_cc
+def test_each_cache_folder_has_its_own_copy_and_each_problem_keeps_its_own(tmp_path, monkeypatch):
+    """A problem keeps the library it was built with: the leading count goes to that copy. A fixed start posture
+    (fewer free control points, the same problem shape) in one cache folder, then a free one in another."""
+    monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
+    monkeypatch.setenv("SANTOS_CACHE_DIR", str(tmp_path / "a"))
+    free = Predictor().predict(Task.from_dict(QUICK), assessment=False)
+    fixed_task = {**QUICK, "initial_posture": [float(v) for v in free.q[0]]}
+    results = []
+    for folder, task in (("a", fixed_task), ("b", QUICK), ("a", QUICK)):
+        monkeypatch.setenv("SANTOS_CACHE_DIR", str(tmp_path / folder))
+        results.append(Predictor().predict(Task.from_dict(task), assessment=False))
+    assert [r.solver["linear_solver"] for r in results] == ["structured"] * 3
+    assert all(r.solver["success"] for r in results)
+    assert results[1].total_J == pytest.approx(free.total_J, rel=1e-9)
+    assert results[2].total_J == pytest.approx(free.total_J, rel=1e-9)
 
 
 def _cli(tmp_path: Path, env: dict) -> subprocess.CompletedProcess:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from . import compiled
 
-__all__ = ["mode", "available", "ipopt_options", "set_lead", "errors", "name", "MODES", "FLAGS"]
+__all__ = ["mode", "structured", "Structured", "name", "MODES", "FLAGS"]
 
 MODES = ("auto", "structured", "mumps")
 FLAGS = ("-O3", "-std=c11", "-shared", "-fPIC")
@@ -56,9 +56,33 @@ def _path(source: bytes, cc: tuple[str, str]) -> Path:
     return compiled.cache_dir() / f"kkt-{h.hexdigest()[:32]}{ext}"
 
 
+class Structured:
+    """The compiled structured solver, loaded: its IPOPT options, and the calls that go with a solve. An NLP keeps
+    the one it was built with (another cache folder loads another copy, with its own per-thread settings)."""
+
+    def __init__(self, path: Path, dll: ctypes.CDLL) -> None:
+        self.path, self._dll = path, dll
+        dll.santos_kkt_lead.argtypes = [ctypes.c_int]
+        dll.santos_kkt_lead.restype = None
+        dll.santos_kkt_errors.restype = ctypes.c_int
+
+    def ipopt_options(self) -> dict[str, str]:
+        """IPOPT's options for this library."""
+        return {"linear_solver": "pardiso", "pardisolib": str(self.path)}
+
+    def set_lead(self, n: int) -> None:
+        """The next IPOPT solve in this thread has `n` leading unknowns (the free control points); clears the
+        error count."""
+        self._dll.santos_kkt_lead(int(n))
+
+    def errors(self) -> int:
+        """Failed calls in this thread since set_lead (a KKT structure this solver is not for)."""
+        return int(self._dll.santos_kkt_errors())
+
+
 @functools.lru_cache(maxsize=8)
-def _load(cc: tuple[str, str] | None, cache: str) -> tuple[Path, ctypes.CDLL] | str:
-    """(library, its handle), or why there is none."""
+def _load(cc: tuple[str, str] | None, cache: str) -> Structured | str:
+    """The library, or why there is none."""
     if cc is None:
         return "no C compiler found (set CC, or install cc, gcc or clang)"
     source = _SOURCE.read_bytes()
@@ -71,14 +95,12 @@ def _load(cc: tuple[str, str] | None, cache: str) -> tuple[Path, ctypes.CDLL] | 
             return f"{path.name} is not version {VERSION} of kkt.c"
     except (OSError, RuntimeError) as e:
         return str(e)
-    dll.santos_kkt_lead.argtypes = [ctypes.c_int]
-    dll.santos_kkt_lead.restype = None
-    dll.santos_kkt_errors.restype = ctypes.c_int
-    return path, dll
+    return Structured(path, dll)
 
 
-def _library() -> tuple[Path, ctypes.CDLL] | None:
-    """The loaded library in this mode, or None for MUMPS; raises RuntimeError in "structured" mode without it."""
+def structured() -> Structured | None:
+    """The structured solver in this mode, or None for MUMPS; raises RuntimeError in "structured" mode without
+    it."""
     m = mode()
     if m == "mumps":
         return None
@@ -91,31 +113,6 @@ def _library() -> tuple[Path, ctypes.CDLL] | None:
     return found
 
 
-def available() -> bool:
-    """Whether the structured solver serves in this mode."""
-    return _library() is not None
-
-
 def name() -> str:
     """The linear solver that new NLPs use: "structured" or "mumps"."""
-    return "structured" if available() else "mumps"
-
-
-def ipopt_options() -> dict[str, str]:
-    """IPOPT's options for the structured solver, or none (MUMPS)."""
-    found = _library()
-    return {"linear_solver": "pardiso", "pardisolib": str(found[0])} if found else {}
-
-
-def set_lead(n: int) -> None:
-    """Tell the structured solver that the next IPOPT solve in this thread has `n` leading unknowns (the free
-    control points); clears its error count."""
-    found = _library()
-    if found:
-        found[1].santos_kkt_lead(int(n))
-
-
-def errors() -> int:
-    """The structured solver's failed calls in this thread since set_lead (0 with MUMPS)."""
-    found = _library()
-    return int(found[1].santos_kkt_errors()) if found else 0
+    return "structured" if structured() is not None else "mumps"

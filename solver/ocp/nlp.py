@@ -97,9 +97,9 @@ def nlp_for(model: Model, spec: ProblemSpec) -> NLP:
     solver (every body of the family shares it; once a background compile lands, the next call builds it anew on
     the compiled C)."""
     found = sample_kernels(model, spec.structure, spec.objective).compiled()
-    solver = linsol.name()
-    return cached(layout(model).key, ("nlp", spec, tuple(sorted(found)), solver),
-                  lambda: NLP(model, spec, found, solver))
+    kkt = linsol.structured()
+    return cached(layout(model).key, ("nlp", spec, tuple(sorted(found)), kkt.path if kkt else None),
+                  lambda: NLP(model, spec, found, kkt))
 
 
 def _dm(a: sps.spmatrix | np.ndarray) -> ca.DM:
@@ -132,9 +132,10 @@ class NLP:
     """One NLP structure (ProblemSpec) for one model's numbers: kernels, derivative functions, the IPOPT solver."""
 
     def __init__(self, model: Model, spec: ProblemSpec, compiled: dict[str, ca.Function] | None = None,
-                 linear_solver: str = "mumps") -> None:
+                 kkt: linsol.Structured | None = None) -> None:
         self.spec = spec
-        self.linear_solver = linear_solver                  # "structured" (ocp/linsol.py, kkt.c) or "mumps"
+        self.kkt = kkt                                      # IPOPT's structured linear solver, else MUMPS
+        self.linear_solver = "structured" if kkt is not None else "mumps"
         n, N, ncp = model.n_dof, spec.n_samples, spec.n_control
         self.metabolic = spec.objective == "metabolic"
         self.spline = BSpline(spec.duration, ncp)
@@ -154,16 +155,17 @@ class NLP:
         self.nw = self.kernels.node_val.size1_in(0)
         self._linear_maps()
         self._functions()
-        self.solvers = SolverPool(lambda: self._make_solver(self.linear_solver))
+        self.solvers = SolverPool(lambda: self._make_solver(self.kkt))
         self._mumps: SolverPool | None = None          # MUMPS instances, where the structured solver failed a solve
         self._mumps_lock = threading.Lock()
 
-    def _make_solver(self, linear_solver: str = "mumps") -> tuple[ca.Function, _IterationCallback]:
-        """An IPOPT instance with its own iteration callback (both kept alive together)."""
+    def _make_solver(self, kkt: linsol.Structured | None = None) -> tuple[ca.Function, _IterationCallback]:
+        """An IPOPT instance with its own iteration callback (both kept alive together), on the structured linear
+        solver `kkt` or on MUMPS."""
         callback = _IterationCallback(self.nx, self.g_fun.size1_out(0), self.n_params)
         opts = self._options(callback)
-        if linear_solver == "structured":
-            opts["ipopt"].update(linsol.ipopt_options())
+        if kkt is not None:
+            opts["ipopt"].update(kkt.ipopt_options())
         solver = ca.nlpsol("santos", "ipopt", {"x": self._X, "p": self._p, "f": self._f, "g": self._g}, opts)
         return solver, callback
 
@@ -344,7 +346,7 @@ class NLP:
                 return float(np.max(np.r_[0.0, lbg - g, g - ubg, lbx - x, x - ubx]))
             return report(it, f, infeasibility) is not False
 
-        structured = self.linear_solver == "structured"
+        kkt = self.kkt
         # the structured solver's leading unknowns: the control points IPOPT keeps (it drops the fixed ones)
         lead = self.nP - int(np.count_nonzero(lbx[:self.nP] == ubx[:self.nP]))
         pool = self.solvers
@@ -353,16 +355,16 @@ class NLP:
             while True:
                 state = _SolveState(on_iteration if report is not None else None)
                 _active.state = state
-                if structured:
-                    linsol.set_lead(lead)
+                if kkt is not None:
+                    kkt.set_lead(lead)
                 with pool.checkout() as (solver, _):
                     sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **start)
                     stats = dict(solver.stats())
-                if not (structured and linsol.errors()):
+                if kkt is None or not kkt.errors():
                     break
                 # a KKT system without the structure kkt.c is for: solved again, with MUMPS
-                structured, pool = False, self._mumps_pool()
-            stats["linear_solver"] = "structured" if structured else "mumps"
+                kkt, pool = None, self._mumps_pool()
+            stats["linear_solver"] = "structured" if kkt is not None else "mumps"
         finally:
             _active.state = outer
         x = np.array(sol["x"]).ravel()
