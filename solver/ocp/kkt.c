@@ -194,7 +194,7 @@ typedef struct {
     int *rstart, *rcols;                    /* group g's support: rcols[rstart[g] .. rstart[g + 1]) */
     int *cp_r;                              /* coupling entry -> position of its G index in its group's support */
     int max_s, max_r, max_grp_rows;
-    double *S, *factors, *Sw;               /* S: nG x nG; Sw: work */
+    double *S, *factors, *inv, *Sw;         /* S: nG x nG; the blocks' factors and inverses; Sw: work */
     int *Sperm, *perm;
     signed char *Skind, *kind;
     double *Y, *U, *work, *xg;              /* block work: Y (s x r), U (r x r) */
@@ -206,7 +206,7 @@ static void kkt_free(Kkt *k) {
     if (!k) return;
     void *ptrs[] = {k->gidx, k->blk, k->bpos, k->bstart, k->bmem, k->foff, k->poff, k->gg_e, k->gg_a, k->gg_b,
                     k->ll_e, k->ll_off, k->ll_offT, k->cp_e, k->cp_u, k->cp_g, k->ustart, k->grp_start,
-                    k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->Sw, k->Sperm, k->perm,
+                    k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->inv, k->Sw, k->Sperm, k->perm,
                     k->Skind, k->kind, k->Y, k->U, k->work, k->xg, k->Ad, k->Yd};
     for (size_t i = 0; i < sizeof ptrs / sizeof *ptrs; ++i) free(ptrs[i]);
     free(k);
@@ -412,7 +412,7 @@ static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
     free(order); free(rs); free(rc);
     k->max_r = max_r; k->max_grp_rows = max_rows;
     ALLOC(k->S, (size_t)nG * nG); ALLOC(k->Sw, nG + 1); ALLOC(k->Sperm, nG + 1); ALLOC(k->Skind, nG + 1);
-    ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->perm, k->poff[nb] + 1); ALLOC(k->kind, k->poff[nb] + 1);
+    ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->inv, k->foff[nb] + 1); ALLOC(k->perm, k->poff[nb] + 1); ALLOC(k->kind, k->poff[nb] + 1);
     ALLOC(k->Y, (size_t)max_rows * max_r + 1);
     ALLOC(k->Ad, (size_t)max_rows * max_r + 1); ALLOC(k->Yd, (size_t)max_rows * max_r + 1);
     ALLOC(k->U, (size_t)max_r * max_r + 1); ALLOC(k->work, (n > max_r ? n : max_r) + MAX_BLOCK + 1);
@@ -431,9 +431,16 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
         k->factors[k->ll_off[t]] += v;
         if (k->ll_offT[t] >= 0) k->factors[k->ll_offT[t]] += v;
     }
-    for (int b = 0; b < k->nb; ++b) {
+    for (int b = 0; b < k->nb; ++b) {                        /* each block factorised, then inverted (s <= 64) */
         int s = k->bstart[b + 1] - k->bstart[b];
-        singular |= ldl_bk(k->factors + k->foff[b], s, k->perm + k->poff[b], k->kind + k->poff[b], pos, neg);
+        double *F = k->factors + k->foff[b], *M = k->inv + k->foff[b];
+        if (ldl_bk(F, s, k->perm + k->poff[b], k->kind + k->poff[b], pos, neg)) { singular = 1; continue; }
+        for (int l = 0; l < s; ++l) {
+            double col[MAX_BLOCK];
+            for (int m = 0; m < s; ++m) col[m] = m == l;
+            ldl_solve(F, s, k->perm + k->poff[b], k->kind + k->poff[b], col, k->work);
+            for (int m = 0; m < s; ++m) M[m * s + l] = col[m];
+        }
     }
     if (singular) return ERR_SINGULAR;
     double *S = k->S;
@@ -455,14 +462,8 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
         for (int t = k->grp_start[g]; t < k->grp_start[g + 1]; ++t) {
             int b = k->grp_blocks[t], s = k->bstart[b + 1] - k->bstart[b];
             double *Y = k->Y;
-            /* Y = K_b^-1 C: the block's inverse M (s x s), then Y = M C over C's nonzeros */
-            double M[MAX_BLOCK * MAX_BLOCK];
-            for (int l = 0; l < s; ++l) {
-                double col[MAX_BLOCK];
-                for (int m = 0; m < s; ++m) col[m] = m == l;
-                ldl_solve(k->factors + k->foff[b], s, k->perm + k->poff[b], k->kind + k->poff[b], col, k->work);
-                for (int m = 0; m < s; ++m) M[m * s + l] = col[m];
-            }
+            /* Y = K_b^-1 C = M C over C's nonzeros */
+            const double *M = k->inv + k->foff[b];
             memset(Y, 0, sizeof(double) * (size_t)s * r);
             for (int l = 0; l < s; ++l) {
                 int u = k->bmem[k->bstart[b] + l];
@@ -522,14 +523,22 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
 }
 
 /* x := K^-1 x */
+static void apply(const double *M, int s, const double *in, double *out) {
+    for (int m = 0; m < s; ++m) {
+        double v = 0.0;
+        for (int l = 0; l < s; ++l) v += M[m * s + l] * in[l];
+        out[m] = v;
+    }
+}
+
 static void solve(Kkt *k, const double *a, double *x) {
-    double *xg = k->xg, col[MAX_BLOCK];
+    double *xg = k->xg, col[MAX_BLOCK], z[MAX_BLOCK];
     for (int i = 0; i < k->n; ++i) if (k->gidx[i] >= 0) xg[k->gidx[i]] = x[i];
     for (int b = 0; b < k->nb; ++b) {                        /* local solves, and their share of the dense rhs */
         int s = k->bstart[b + 1] - k->bstart[b];
         const int *mem = k->bmem + k->bstart[b];
-        for (int m = 0; m < s; ++m) col[m] = x[mem[m]];
-        ldl_solve(k->factors + k->foff[b], s, k->perm + k->poff[b], k->kind + k->poff[b], col, k->work);
+        for (int m = 0; m < s; ++m) z[m] = x[mem[m]];
+        apply(k->inv + k->foff[b], s, z, col);
         for (int m = 0; m < s; ++m)
             for (int c = k->ustart[mem[m]]; c < k->ustart[mem[m] + 1]; ++c) xg[k->cp_g[c]] -= a[k->cp_e[c]] * col[m];
     }
@@ -540,9 +549,9 @@ static void solve(Kkt *k, const double *a, double *x) {
         for (int m = 0; m < s; ++m) {
             double v = x[mem[m]];
             for (int c = k->ustart[mem[m]]; c < k->ustart[mem[m] + 1]; ++c) v -= a[k->cp_e[c]] * xg[k->cp_g[c]];
-            col[m] = v;
+            z[m] = v;
         }
-        ldl_solve(k->factors + k->foff[b], s, k->perm + k->poff[b], k->kind + k->poff[b], col, k->work);
+        apply(k->inv + k->foff[b], s, z, col);
         for (int m = 0; m < s; ++m) x[mem[m]] = col[m];
     }
     for (int i = 0; i < k->n; ++i) if (k->gidx[i] >= 0) x[i] = xg[k->gidx[i]];

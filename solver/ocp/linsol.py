@@ -27,6 +27,7 @@ import platform
 import sys
 import threading
 from pathlib import Path
+from typing import Any
 
 from . import compiled
 
@@ -66,9 +67,11 @@ class Structured:
         dll.santos_kkt_lead.restype = None
         dll.santos_kkt_errors.restype = ctypes.c_int
 
-    def ipopt_options(self) -> dict[str, str]:
-        """IPOPT's options for this library."""
-        return {"linear_solver": "pardiso", "pardisolib": str(self.path)}
+    def ipopt_options(self) -> dict[str, Any]:
+        """IPOPT's options for this library. Its solves leave residuals of about 1e-11 (relative) on the paper's
+        examples, so IPOPT need not refine every one (min_refinement_steps 0; it still refines where the residual
+        is above residual_ratio_max): half the back-solves, the same iterations and optima (docs/performance.md)."""
+        return {"linear_solver": "pardiso", "pardisolib": str(self.path), "min_refinement_steps": 0}
 
     def set_lead(self, n: int) -> None:
         """The next IPOPT solve in this thread has `n` leading unknowns (the free control points); clears the
