@@ -35,7 +35,7 @@ from ..energy import heat_coefficients, trapezoid_weights
 from ..model import Model
 from ..params import layout, values
 from . import linsol
-from .kernels import sample_kernels
+from .kernels import COMPILED, sample_kernels
 from .spec import ProblemSpec
 
 __all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS", "WARM_MU"]
@@ -64,6 +64,10 @@ WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": F
 # 0.28-1.42 s against 0.33-1.53 s in the same run, up to 3x faster on the heavy tasks' moved targets. The full
 # grid keeps the monotone barrier, which the same benchmark found better there (docs/performance.md)
 ADAPTIVE = {"preview", "preview_far"}
+# compiled kernels run serially: 2.4 MB of straight-line code per sample gains little from a second thread, whose
+# start costs more (whole `predict` processes 0.89x the wall and CPU time of two threads, the same iterations), and
+# the second core stays free. The kernels in CasADi's VM keep THREADS (they scale 2x) (docs/performance.md)
+SERIAL_COMPILED = True
 PARALLEL_TARGETS = 8    # hand targets from which their kernels run on all cores (a path: one per sample)
 # IPOPT's tolerance on its scaled optimality error for a grid whose solution is a result (feasibility stays at
 # constr_viol_tol 1e-6). At 1e-4 instead of 1e-6 the solve ends with its barrier stage at mu ~ 3e-5, where the error
@@ -74,7 +78,7 @@ TOL = 1e-4
 
 
 def _threads() -> int:
-    """Threads for the per-sample kernels: SANTOS_THREADS if set (a sweep's workers set 1: one case per core), else
+    """Threads for the per-sample kernels in the VM: SANTOS_THREADS if set (a sweep's workers set 1: one case per core), else
     the cores this process may use, at most 4."""
     raw = os.environ.get("SANTOS_THREADS", "").strip()
     if raw:
@@ -225,6 +229,8 @@ class NLP:
         """The NLP in MX: g, f and their exact derivatives from the mapped kernels."""
         k, n, N, nt, nw, m = self.kernels, self.n, self.N, self.nt, self.nw, self.m
         par = ("thread", THREADS) if THREADS > 1 else ()       # per-sample kernels run on all cores
+        # ... those in CasADi's VM; a compiled kernel runs serially (SERIAL_COMPILED)
+        par_c = {name: () if SERIAL_COMPILED and name in self._found else par for name in COMPILED}
         # the hand-target kernels too where a path puts a target at every sample (a few waypoints: serial)
         par_t = par if nt >= PARALLEL_TARGETS else ()
         sample_map, target_q_map = _dm(self.sample_map), _dm(self.target_q_map)
@@ -241,7 +247,7 @@ class NLP:
         dist = k.hand_jac.map(nt, *par_t)(q_targets, targets, body)[0] if nt else ca.MX(1, 0)
         g = ca.vertcat(ca.vec(k.node_val.map(N, *par)(w, loads, body)), dist.T, q_map @ X, rest_map @ X)
         node_jac, node_hess, hand_hess = (k.fast(name, self._found) for name in ("node_jac", "node_hess", "hand_hess"))
-        rows, rows_jac = node_jac.map(N, *par)(w, loads, body)
+        rows, rows_jac = node_jac.map(N, *par_c["node_jac"])(w, loads, body)
         dist_j, dist_grad = k.hand_jac.map(nt, *par_t)(q_targets, targets, body) if nt else (ca.MX(1, 0), ca.MX(1, 0))
         g_with_jac = ca.vertcat(ca.vec(rows), dist_j.T, q_map @ X, rest_map @ X)
         jac = ca.vertcat(_blockdiag(rows_jac, nw) @ sample_map,
@@ -257,10 +263,11 @@ class NLP:
             grad = sample_map.T @ ca.vec(effort_grad @ ca.diag(ca.DM(self.weights)))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
         mu = ca.reshape(lam_g[:m * N], m, N)
-        sample_hessians = node_hess.map(N, *par)(w, loads, mu, lam_f * ca.DM(self.weights).T, body)
+        sample_hessians = node_hess.map(N, *par_c["node_hess"])(w, loads, mu, lam_f * ca.DM(self.weights).T, body)
         H = sample_map.T @ _blockdiag(sample_hessians, nw) @ sample_map
         if nt:
-            target_hessians = hand_hess.map(nt, *par_t)(q_targets, targets, lam_g[m * N:m * N + nt].T, body)
+            target_hessians = hand_hess.map(nt, *(par_c["hand_hess"] if par_t else ()))(
+                q_targets, targets, lam_g[m * N:m * N + nt].T, body)
             H = H + target_q_map.T @ _blockdiag(target_hessians, n) @ target_q_map
         self._X, self._p, self._f, self._g = X, p, f, g
         self.g_fun = ca.Function("g", [X, p], [g])
