@@ -110,7 +110,7 @@ def test_the_library_solves_kkt_systems_and_counts_their_inertia(monkeypatch, se
     assert np.allclose(x, np.linalg.solve(K, rhs), rtol=1e-9, atol=1e-9)
     ev = np.linalg.eigvalsh(K)
     assert (pos, neg) == (int(np.sum(ev > 0)), int(np.sum(ev < 0)))
-    assert lib.santos_kkt_errors() == 0
+    assert lib.santos_kkt_errors() == 0 and lib.santos_kkt_profile_used() == 1      # no pivoting was needed
 
 
 @needs_cc
@@ -123,6 +123,21 @@ def test_an_indefinite_leading_block_gives_the_inertia_ipopt_corrects(monkeypatc
     ev = np.linalg.eigvalsh(K)
     assert error == 0 and (pos, neg) == (int(np.sum(ev > 0)), int(np.sum(ev < 0)))
     assert np.allclose(K @ x, 1.0, atol=1e-8)
+
+
+@needs_cc
+def test_a_zero_pivot_in_the_profile_falls_back_to_pivoting(monkeypatch):
+    lib = _lib(monkeypatch)
+    rng = np.random.default_rng(11)
+    K = _kkt(rng)
+    K[10, :] = K[:, 10] = K[11, :] = K[:, 11] = 0.0      # two leading unknowns coupled to each other alone, with
+    K[10, 11] = K[11, 10] = 1.0                          # zero diagonals: whichever comes first is a zero pivot
+    rhs = rng.standard_normal(K.shape[0])
+    error, pos, neg, x = _call(lib, K, rhs, lead=12)
+    ev = np.linalg.eigvalsh(K)
+    assert error == 0 and lib.santos_kkt_profile_used() == 0
+    assert (pos, neg) == (int(np.sum(ev > 0)), int(np.sum(ev < 0)))
+    assert np.allclose(x, np.linalg.solve(K, rhs), rtol=1e-8, atol=1e-8)
 
 
 @needs_cc

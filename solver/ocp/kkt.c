@@ -43,14 +43,18 @@
 #define ERR_SINGULAR (-4)
 
 static TLS int lead_next = 0;
-static TLS int errors = 0;     /* calls that failed for a reason other than a singular matrix, in this thread */
+static TLS int errors = 0;
+static TLS int profile_used = -1;  /* the last factorisation's dense part: 1 profile, 0 Bunch-Kaufman (tests) */     /* calls that failed for a reason other than a singular matrix, in this thread */
 
 /* The leading count for the solves this thread starts next; clears the error count. */
 EXPORT void santos_kkt_lead(int n) { lead_next = n; errors = 0; }
 /* The calls that failed since santos_kkt_lead in this thread (a structure this solver is not for, no memory):
    the caller solves again with MUMPS. */
 EXPORT int santos_kkt_errors(void) { return errors; }
-EXPORT int santos_kkt_version(void) { return 1; }
+/* Whether this thread's last factorisation factorised its dense part within the profile (1) or fell back to
+   Bunch-Kaufman pivoting (0); -1 before any. */
+EXPORT int santos_kkt_profile_used(void) { return profile_used; }
+EXPORT int santos_kkt_version(void) { return 2; }
 EXPORT void pardiso_ipopt_newinterface(void) {}
 
 /* ---- dense symmetric indefinite LDL^T with Bunch-Kaufman pivoting ---------------------------------------- */
@@ -199,6 +203,13 @@ typedef struct {
     signed char *Skind, *kind;
     double *Y, *U, *work, *xg;              /* block work: Y (s x r), U (r x r) */
     double *Ad, *Yd;                        /* group work: the dense members' C and Y rows (rows x r each) */
+    /* the dense part's ordering (reverse Cuthill-McKee, each tie multiplier after a partner), its profile and
+       pivots: low[k] the last row of column k that its factorisation touches, two[k] = 1 where k, k + 1 pivot
+       as a 2x2; envelope: 1 where the profile factorisation served (no pivoting), else Bunch-Kaufman */
+    int *low;
+    signed char *two;
+    double *Scopy;
+    int envelope;
     int factored;
 } Kkt;
 
@@ -207,7 +218,7 @@ static void kkt_free(Kkt *k) {
     void *ptrs[] = {k->gidx, k->blk, k->bpos, k->bstart, k->bmem, k->foff, k->poff, k->gg_e, k->gg_a, k->gg_b,
                     k->ll_e, k->ll_off, k->ll_offT, k->cp_e, k->cp_u, k->cp_g, k->ustart, k->grp_start,
                     k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->inv, k->Sw, k->Sperm, k->perm,
-                    k->Skind, k->kind, k->Y, k->U, k->work, k->xg, k->Ad, k->Yd};
+                    k->Skind, k->kind, k->Y, k->U, k->work, k->xg, k->Ad, k->Yd, k->low, k->two, k->Scopy};
     for (size_t i = 0; i < sizeof ptrs / sizeof *ptrs; ++i) free(ptrs[i]);
     free(k);
 }
@@ -234,6 +245,8 @@ static int cmp_int(const void *pa, const void *pb) {
 
 #define ALLOC(p, count) do { (p) = calloc((size_t)(count) > 0 ? (size_t)(count) : 1, sizeof *(p)); \
                              if (!(p)) { kkt_free(k); return ERR_MEMORY; } } while (0)
+
+static int order_dense(Kkt *k, int lead);
 
 static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
     Kkt *k = calloc(1, sizeof *k);
@@ -411,7 +424,9 @@ static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
     }
     free(order); free(rs); free(rc);
     k->max_r = max_r; k->max_grp_rows = max_rows;
-    ALLOC(k->S, (size_t)nG * nG); ALLOC(k->Sw, nG + 1); ALLOC(k->Sperm, nG + 1); ALLOC(k->Skind, nG + 1);
+    int ordered = order_dense(k, lead);
+    if (ordered != 0) { kkt_free(k); return ordered; }
+    ALLOC(k->S, (size_t)nG * nG); ALLOC(k->Scopy, (size_t)nG * nG); ALLOC(k->Sw, nG + 1); ALLOC(k->Sperm, nG + 1); ALLOC(k->Skind, nG + 1);
     ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->inv, k->foff[nb] + 1); ALLOC(k->perm, k->poff[nb] + 1); ALLOC(k->kind, k->poff[nb] + 1);
     ALLOC(k->Y, (size_t)max_rows * max_r + 1);
     ALLOC(k->Ad, (size_t)max_rows * max_r + 1); ALLOC(k->Yd, (size_t)max_rows * max_r + 1);
@@ -419,6 +434,181 @@ static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
     ALLOC(k->xg, nG + 1);
     *out = k;
     return 0;
+}
+
+
+/* The dense part's profile ordering: reverse Cuthill-McKee on its graph (its own entries and each group's support,
+   which the Schur complement fills), each tie multiplier (a unknown of its own, index >= the leading count) placed
+   right after a control point it couples to, to pivot with it as a 2x2. The B-splines' local support keeps the
+   profile narrow: a factorisation costs n bw^2 instead of n^3 / 3. Renumbers the dense part in that order. */
+static int order_dense(Kkt *k, int lead) {
+    int nG = k->nG, rc = 0;
+    char *adj = calloc((size_t)nG * nG + 1, 1);
+    int *deg = calloc((size_t)nG + 1, sizeof(int)), *rcm = calloc((size_t)nG + 1, sizeof(int));
+    int *seen = calloc((size_t)nG + 1, sizeof(int)), *partner = calloc((size_t)nG + 1, sizeof(int));
+    int *final = calloc((size_t)nG + 1, sizeof(int)), *where = calloc((size_t)nG + 1, sizeof(int));
+    int *nbr = calloc((size_t)nG + 1, sizeof(int));
+    k->low = calloc((size_t)nG + 1, sizeof(int));
+    k->two = calloc((size_t)nG + 1, 1);
+    if (!adj || !deg || !rcm || !seen || !partner || !final || !where || !nbr || !k->low || !k->two) { rc = ERR_MEMORY; goto done; }
+    for (int t = 0; t < k->ngg; ++t) {
+        int i = k->gg_a[t], j = k->gg_b[t];
+        adj[(size_t)i * nG + j] = adj[(size_t)j * nG + i] = 1;
+    }
+    for (int g = 0; g < k->ngrp; ++g) {
+        const int *R = k->rcols + k->rstart[g];
+        int r = k->rstart[g + 1] - k->rstart[g];
+        for (int p = 0; p < r; ++p) for (int q = 0; q < r; ++q) adj[(size_t)R[p] * nG + R[q]] = 1;
+    }
+    for (int i = 0; i < nG; ++i) {
+        adj[(size_t)i * nG + i] = 0;
+        for (int j = 0; j < nG; ++j) deg[i] += adj[(size_t)i * nG + j];
+    }
+    /* Cuthill-McKee: breadth first from a node of least degree, neighbours by increasing degree */
+    int head = 0, tail = 0;
+    for (int done_n = 0; done_n < nG;) {
+        int start = -1;
+        for (int i = 0; i < nG; ++i) if (!seen[i] && (start < 0 || deg[i] < deg[start])) start = i;
+        seen[start] = 1; rcm[tail++] = start; ++done_n;
+        while (head < tail) {
+            int v = rcm[head++], m = 0;
+            for (int j = 0; j < nG; ++j) if (adj[(size_t)v * nG + j] && !seen[j]) { nbr[m++] = j; seen[j] = 1; }
+            for (int a = 1; a < m; ++a) {                    /* insertion sort by degree */
+                int x = nbr[a], b = a - 1;
+                while (b >= 0 && deg[nbr[b]] > deg[x]) { nbr[b + 1] = nbr[b]; --b; }
+                nbr[b + 1] = x;
+            }
+            for (int a = 0; a < m; ++a) rcm[tail++] = nbr[a];
+            done_n += m;
+        }
+    }
+    for (int i = 0; i < nG / 2; ++i) { int t = rcm[i]; rcm[i] = rcm[nG - 1 - i]; rcm[nG - 1 - i] = t; }
+    /* tie multipliers after a partner control point */
+    for (int i = 0; i < nG; ++i) partner[i] = -1;
+    int *taken = seen;                                       /* reused: 1 where a control point has a tie */
+    memset(taken, 0, sizeof(int) * (size_t)nG);
+    for (int t = lead; t < nG; ++t)
+        for (int j = 0; j < lead; ++j)
+            if (adj[(size_t)t * nG + j] && !taken[j]) { partner[t] = j; taken[j] = t + 1; break; }
+    int at = 0;
+    for (int i = 0; i < nG; ++i) {
+        int v = rcm[i];
+        if (v >= lead && partner[v] >= 0) continue;          /* placed with its partner */
+        final[at++] = v;
+        if (v < lead && taken[v]) { k->two[at - 1] = 1; final[at++] = taken[v] - 1; }
+    }
+    /* renumber the dense part in that order */
+    for (int i = 0; i < nG; ++i) where[final[i]] = i;
+    for (int i = 0; i < k->n; ++i) if (k->gidx[i] >= 0) k->gidx[i] = where[k->gidx[i]];
+    for (int t = 0; t < k->ngg; ++t) { k->gg_a[t] = where[k->gg_a[t]]; k->gg_b[t] = where[k->gg_b[t]]; }
+    for (int c = 0; c < k->ncp; ++c) k->cp_g[c] = where[k->cp_g[c]];
+    for (int t = 0; t < k->rstart[k->ngrp]; ++t) k->rcols[t] = where[k->rcols[t]];
+    /* the profile: the last row of each column, closed under the factorisation's fill */
+    int reach = -1;
+    for (int c = 0; c < nG; ++c) {
+        int last = c, v = final[c];
+        for (int j = 0; j < nG; ++j) if (adj[(size_t)v * nG + j] && where[j] > last) last = where[j];
+        if (reach > last) last = reach;
+        k->low[c] = last;
+        if (last > reach) reach = last;
+        if (reach == c) reach = -1;
+    }
+    for (int c = 0; c < nG; ++c) if (k->two[c]) {           /* a 2x2 pivot: both columns to the larger */
+        int m = k->low[c] > k->low[c + 1] ? k->low[c] : k->low[c + 1];
+        k->low[c] = k->low[c + 1] = m;
+    }
+done:
+    free(adj); free(deg); free(rcm); free(seen); free(partner); free(final); free(where); free(nbr);
+    return rc;
+}
+
+/* LDL^T of the dense part within its profile, without pivoting: 1x1 pivots, and the 2x2 ones that order_dense
+   paired. Counts the inertia (Sylvester). Returns 0, or 1 where a pivot is too small to divide by (then
+   Bunch-Kaufman decides). Column-major lower storage as ldl_bk. */
+static int ldl_profile(double *A, int n, const int *low, const signed char *two, int *pos, int *neg) {
+    int p = 0, q = 0;
+    for (int k = 0; k < n;) {
+        int L = low[k];
+        if (two[k]) {
+            double a = A[k * n + k], b = A[k * n + k + 1], c = A[(k + 1) * n + k + 1];
+            double det = a * c - b * b;
+            if (!(fabs(det) > 1e-14 * (a * a + b * b + c * c))) return 1;
+            if (det < 0) { ++p; ++q; } else if (a + c > 0) p += 2; else q += 2;
+            double ia = c / det, ib = -b / det, ic = a / det;
+            for (int j = k + 2; j <= L; ++j) {
+                double w1 = A[k * n + j], w2 = A[(k + 1) * n + j];
+                double l1 = w1 * ia + w2 * ib, l2 = w1 * ib + w2 * ic;
+                if (l1 == 0.0 && l2 == 0.0) continue;
+                double *Aj = A + (size_t)j * n;
+                const double *Ak = A + (size_t)k * n, *Ak1 = A + (size_t)(k + 1) * n;
+                for (int i = j; i <= L; ++i) Aj[i] -= Ak[i] * l1 + Ak1[i] * l2;
+            }
+            for (int i = k + 2; i <= L; ++i) {
+                double w1 = A[k * n + i], w2 = A[(k + 1) * n + i];
+                A[k * n + i] = w1 * ia + w2 * ib;
+                A[(k + 1) * n + i] = w1 * ib + w2 * ic;
+            }
+            k += 2;
+        } else {
+            double d = A[k * n + k];
+            double scale = 0.0;
+            for (int i = k + 1; i <= L; ++i) { double v = fabs(A[k * n + i]); if (v > scale) scale = v; }
+            if (!(fabs(d) > 1e-12 * scale) || d == 0.0) return 1;
+            if (d > 0) ++p; else ++q;
+            double r = 1.0 / d;
+            const double *Ak = A + (size_t)k * n;
+            for (int j = k + 1; j <= L; ++j) {
+                double lj = Ak[j] * r;
+                if (lj == 0.0) continue;
+                double *Aj = A + (size_t)j * n;
+                for (int i = j; i <= L; ++i) Aj[i] -= Ak[i] * lj;
+            }
+            for (int i = k + 1; i <= L; ++i) A[k * n + i] *= r;
+            k += 1;
+        }
+    }
+    *pos += p; *neg += q;
+    return 0;
+}
+
+/* x := A^-1 x for the factors of ldl_profile */
+static void profile_solve(const double *F, int n, const int *low, const signed char *two, double *x) {
+    for (int k = 0; k < n;) {
+        int L = low[k];
+        if (two[k]) {
+            for (int i = k + 2; i <= L; ++i) x[i] -= F[k * n + i] * x[k] + F[(k + 1) * n + i] * x[k + 1];
+            k += 2;
+        } else {
+            for (int i = k + 1; i <= L; ++i) x[i] -= F[k * n + i] * x[k];
+            k += 1;
+        }
+    }
+    for (int k = 0; k < n;) {
+        if (two[k]) {
+            double a = F[k * n + k], b = F[k * n + k + 1], c = F[(k + 1) * n + k + 1], det = a * c - b * b;
+            double z1 = x[k], z2 = x[k + 1];
+            x[k] = (c * z1 - b * z2) / det;
+            x[k + 1] = (a * z2 - b * z1) / det;
+            k += 2;
+        } else {
+            x[k] /= F[k * n + k];
+            k += 1;
+        }
+    }
+    for (int k = n - 1; k >= 0; --k) {
+        if (k > 0 && two[k - 1]) {                           /* the second column of a 2x2 pivot */
+            int L = low[k];
+            double s1 = x[k - 1], s2 = x[k];
+            for (int i = k + 1; i <= L; ++i) { s1 -= F[(k - 1) * n + i] * x[i]; s2 -= F[k * n + i] * x[i]; }
+            x[k - 1] = s1; x[k] = s2;
+            --k;
+        } else {
+            int L = low[k];
+            double s = x[k];
+            for (int i = k + 1; i <= L; ++i) s -= F[k * n + i] * x[i];
+            x[k] = s;
+        }
+    }
 }
 
 /* the numerical factorisation: returns 0 or ERR_SINGULAR; pos/neg: the inertia of the whole matrix */
@@ -518,7 +708,16 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
             for (int q = 0; q < p; ++q) Sr[R[q]] -= U[(size_t)q * r + p];
         }
     }
-    singular |= ldl_bk(S, nG, k->Sperm, k->Skind, pos, neg);
+    /* the profile factorisation; Bunch-Kaufman from a copy where a pivot is too small */
+    memcpy(k->Scopy, S, sizeof(double) * (size_t)nG * nG);
+    int p0 = *pos, q0 = *neg;
+    k->envelope = ldl_profile(S, nG, k->low, k->two, pos, neg) == 0;
+    profile_used = k->envelope;
+    if (!k->envelope) {
+        *pos = p0; *neg = q0;
+        memcpy(S, k->Scopy, sizeof(double) * (size_t)nG * nG);
+        singular |= ldl_bk(S, nG, k->Sperm, k->Skind, pos, neg);
+    }
     return singular ? ERR_SINGULAR : 0;
 }
 
@@ -542,7 +741,8 @@ static void solve(Kkt *k, const double *a, double *x) {
         for (int m = 0; m < s; ++m)
             for (int c = k->ustart[mem[m]]; c < k->ustart[mem[m] + 1]; ++c) xg[k->cp_g[c]] -= a[k->cp_e[c]] * col[m];
     }
-    ldl_solve(k->S, k->nG, k->Sperm, k->Skind, xg, k->work);
+    if (k->envelope) profile_solve(k->S, k->nG, k->low, k->two, xg);
+    else ldl_solve(k->S, k->nG, k->Sperm, k->Skind, xg, k->work);
     for (int b = 0; b < k->nb; ++b) {                        /* back to the local unknowns */
         int s = k->bstart[b + 1] - k->bstart[b];
         const int *mem = k->bmem + k->bstart[b];

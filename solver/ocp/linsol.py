@@ -35,7 +35,7 @@ __all__ = ["mode", "structured", "Structured", "name", "MODES", "FLAGS"]
 
 MODES = ("auto", "structured", "mumps")
 FLAGS = ("-O3", "-std=c11", "-shared", "-fPIC")
-VERSION = 1                                    # santos_kkt_version() of kkt.c
+VERSION = 2                                    # santos_kkt_version() of kkt.c
 _SOURCE = Path(__file__).with_name("kkt.c")
 _lock = threading.Lock()
 
