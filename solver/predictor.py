@@ -266,18 +266,19 @@ class Predictor:
         else:
             phases = [("coarse", problems["coarse"], None), ("full", problems["full"], None)]
         phase_iterations: dict[str, int] = {}
-        stats: dict = {}
         states: dict[str, PhaseState] = {}
         P_start = P
-        for phase, nlp, state in phases:
-            if nlp is None:
-                continue
+        progress_lock = threading.Lock()
 
-            def report(it: int, f: float, infeasibility: Callable[[], float], _phase: str = phase) -> bool:
-                if progress is not None and progress({"event": "iteration", "start": k, "phase": _phase,
-                                                      "iteration": it, "objective": f,
-                                                      "infeasibility": infeasibility()}) is False:
-                    return False
+        def run(phase: str, nlp: NLP, state: PhaseState | None, P: np.ndarray) -> tuple[np.ndarray, dict]:
+            """One phase's IPOPT solve (from P, or a warm phase's own start) and its preview hand-over."""
+            def report(it: int, f: float, infeasibility: Callable[[], float]) -> bool:
+                if progress is not None:
+                    event = {"event": "iteration", "start": k, "phase": phase, "iteration": it, "objective": f,
+                             "infeasibility": infeasibility()}
+                    with progress_lock:                      # the preview's thread reports too
+                        if progress(event) is False:
+                            return False
                 return not self._cancel.is_set()
 
             x0 = None
@@ -292,8 +293,33 @@ class Predictor:
             phase_iterations[phase] = int(stats.get("iter_count", 0))
             if stopped or self._cancel.is_set():
                 raise PredictionCancelled("the solve was stopped on request")
+            if phase == "draft" and beside is not None:        # the coarse preview is handed over first
+                beside.join()
+                if beside.failed is not None:
+                    raise beside.failed
             if phase in ("coarse", "draft") and preview is not None and not preview(P, stats, phase):
+                self._cancel.set()
                 raise PredictionCancelled("the solve was stopped on request")
+            return P, stats
+
+        phases = [(phase, nlp, state) for phase, nlp, state in phases if nlp is not None]
+        beside: _Beside | None = None
+        if CONCURRENT_PREVIEW and len(phases) == 3 and phases[0][0] == "coarse" and phases[1][0] == "draft" \
+                and all(nlp.linear_solver == "structured" and nlp.compiled for _, nlp, _ in phases[:2]):
+            # a warm re-solve's coarse preview in a second thread, beside the full grid's draft: both start from
+            # the previous solve's state, and the structured linear solver and the compiled kernels leave the
+            # second core free (docs/performance.md)
+            beside = _Beside(lambda: run(*phases[0], P))
+            phases = phases[1:]
+        try:
+            stats: dict = {}
+            for phase, nlp, state in phases:
+                P, stats = run(phase, nlp, state, P)
+        finally:
+            if beside is not None:
+                if beside.is_alive():
+                    self._cancel.set()                         # this thread failed: stop the preview too
+                beside.join()
         ev = evaluate(bound, spline, P)
         status = str(stats.get("return_status", "unknown"))
         ev.solver = {"status": status, "start": k, "iterations": phase_iterations,
@@ -301,6 +327,27 @@ class Predictor:
                      "state": SolverState(states["full"], states.get("coarse")) if "full" in states else None,
                      "converged": bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"}
         return ev, sum(phase_iterations.values())
+
+
+# A warm re-solve with a preview runs its coarse preview in a second thread beside the full grid's draft, where
+# both problems run on the structured linear solver and compiled kernels (one core each; MUMPS would make them
+# take turns, and the VM's kernels use every core already). docs/performance.md has the figures.
+CONCURRENT_PREVIEW = True
+
+
+class _Beside(threading.Thread):
+    """A phase run in a second thread; failed: what it raised, if anything."""
+
+    def __init__(self, work: Callable[[], Any]) -> None:
+        super().__init__(daemon=True)
+        self._work, self.failed = work, None
+        self.start()
+
+    def run(self) -> None:
+        try:
+            self._work()
+        except BaseException as e:                              # handed to the solving thread
+            self.failed = e
 
 
 def predict(task: Task, model: Model | None = None, progress: Progress | None = None,

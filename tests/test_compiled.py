@@ -4,16 +4,19 @@ numbers as the VM bit for bit, the same prediction; a broken library or a machin
 to the VM silently; a bad SANTOS_KERNELS is an input error."""
 from __future__ import annotations
 
+import copy
 import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from solver import predictor
 from solver.bind import bind
 from solver.ocp import compiled
 from solver.ocp.kernels import COMPILED, sample_kernels
@@ -99,6 +102,36 @@ def test_compiled_kernels_equal_the_vm_bit_for_bit_and_predict_the_same(kernel_c
     assert nlp_for(bound.model, _spec(bound)).compiled == ()
     assert with_cc.solver["iterations"] == with_vm.solver["iterations"]
     assert np.allclose(with_cc.q, with_vm.q, rtol=0, atol=1e-12) and abs(with_cc.total_J - with_vm.total_J) < 1e-9
+
+
+@needs_cc
+def test_a_warm_preview_beside_the_draft_gives_the_sequential_result(kernel_cache, monkeypatch):
+    """With compiled kernels and the structured linear solver a warm re-solve's coarse preview runs in a second
+    thread beside the full grid's draft: handed over first all the same, and the same result as one after the
+    other, to the bit."""
+    monkeypatch.setenv("SANTOS_CACHE_DIR", str(kernel_cache))
+    monkeypatch.setenv("SANTOS_KERNELS", "compiled")
+    monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
+    p = Predictor()
+    cold = p.predict(Task.from_dict(QUICK), assessment=False)
+    moved = copy.deepcopy(QUICK)
+    moved["waypoints"][-1]["position"][1] += 0.02
+    out = {}
+    for beside in (True, False):
+        monkeypatch.setattr(predictor, "CONCURRENT_PREVIEW", beside)
+        stages: list = []
+        threads: set = set()
+
+        def preview(r) -> None:
+            stages.append(r.solver["stage"])
+            threads.add(threading.get_ident())
+        out[beside] = (stages, threads, p.predict(Task.from_dict(moved), warm_start=cold, assessment=False,
+                                                  preview=preview))
+    assert out[True][0] == out[False][0] == ["coarse", "draft"]
+    assert len(out[True][1]) == 2 and len(out[False][1]) == 1       # the preview came from a second thread
+    a, b = out[True][2], out[False][2]
+    assert a.solver["success"] and a.solver["iterations_best_start"] == b.solver["iterations_best_start"]
+    assert np.array_equal(a.q, b.q) and a.total_J == b.total_J   # success: the moved target met, every limit held
 
 
 @needs_cc
