@@ -6,9 +6,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -24,11 +21,8 @@ from solver.ocp.nlp import nlp_for
 from solver.params import values
 from solver.predictor import Predictor
 from solver.task import Task
+from tests.quick import QUICK, predict_cli
 
-ROOT = Path(__file__).resolve().parent.parent
-QUICK = {"schema": "santos-task/1", "name": "reach", "duration": 1.0, "time_step": 0.05,
-         "waypoints": [{"time": 0.0, "position": [0.30, 0.0, 0.30]}, {"time": 1.0, "position": [0.35, 0.25, 0.25]}],
-         "loads": [{"link": 21, "point": "grip", "mass": 2.0}], "options": {"control_points": 6}}
 
 needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on this machine")
 
@@ -148,23 +142,17 @@ def test_a_broken_library_is_dropped_and_the_vm_serves(tmp_path, monkeypatch):
     assert "hand_hess" not in k.compiled() and not path.exists()
 
 
-def _cli(tmp_path: Path, env: dict) -> subprocess.CompletedProcess:
-    task = tmp_path / "task.json"
-    task.write_text(json.dumps(QUICK))
-    return subprocess.run([sys.executable, "-m", "solver", "predict", str(task), "-o", str(tmp_path / "r.json"),
-                           "--quiet"], cwd=ROOT, capture_output=True, text=True, env={**os.environ, **env})
-
 
 def test_a_machine_without_a_compiler_still_predicts(tmp_path):
     cache = tmp_path / "cache"
-    r = _cli(tmp_path, {"SANTOS_KERNELS": "auto", "SANTOS_CACHE_DIR": str(cache), "CC": str(tmp_path / "no-cc")})
+    r = predict_cli(tmp_path, {"SANTOS_KERNELS": "auto", "SANTOS_CACHE_DIR": str(cache), "CC": str(tmp_path / "no-cc")})
     assert r.returncode == 0, r.stderr
     assert json.loads((tmp_path / "r.json").read_text())["solver"]["success"]
     assert not cache.exists() or not any(cache.rglob("*"))      # nothing compiled, nothing started
 
 
 def test_a_bad_kernel_mode_is_an_input_error(tmp_path):
-    r = _cli(tmp_path, {"SANTOS_KERNELS": "fastest"})
+    r = predict_cli(tmp_path, {"SANTOS_KERNELS": "fastest"})
     assert r.returncode == 2 and "SANTOS_KERNELS='fastest'" in r.stderr and "auto, compiled, vm" in r.stderr
     assert not (tmp_path / "r.json").exists()
 

@@ -7,10 +7,6 @@ from __future__ import annotations
 
 import ctypes
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,12 +14,9 @@ import pytest
 from solver.ocp import compiled, linsol
 from solver.predictor import Predictor
 from solver.task import Task
+from tests.quick import QUICK, predict_cli
 
-ROOT = Path(__file__).resolve().parent.parent
 needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on this machine")
-QUICK = {"schema": "santos-task/1", "name": "reach", "duration": 1.0, "time_step": 0.05,
-         "waypoints": [{"time": 0.0, "position": [0.30, 0.0, 0.30]}, {"time": 1.0, "position": [0.35, 0.25, 0.25]}],
-         "loads": [{"link": 21, "point": "grip", "mass": 2.0}], "options": {"control_points": 6}}
 
 
 def _lib(monkeypatch) -> ctypes.CDLL:
@@ -193,15 +186,9 @@ def test_each_cache_folder_has_its_own_copy_and_each_problem_keeps_its_own(tmp_p
     assert results[2].total_J == pytest.approx(free.total_J, rel=1e-9)
 
 
-def _cli(tmp_path: Path, env: dict) -> subprocess.CompletedProcess:
-    task = tmp_path / "task.json"
-    task.write_text(json.dumps(QUICK))
-    return subprocess.run([sys.executable, "-m", "solver", "predict", str(task), "-o", str(tmp_path / "r.json"),
-                           "--quiet"], cwd=ROOT, capture_output=True, text=True, env={**os.environ, **env})
-
 
 def test_without_a_compiler_mumps_serves(tmp_path):
-    r = _cli(tmp_path, {"SANTOS_LINEAR_SOLVER": "auto", "SANTOS_CACHE_DIR": str(tmp_path / "cache"),
+    r = predict_cli(tmp_path, {"SANTOS_LINEAR_SOLVER": "auto", "SANTOS_CACHE_DIR": str(tmp_path / "cache"),
                         "CC": str(tmp_path / "no-cc")})
     assert r.returncode == 0, r.stderr
     solver = json.loads((tmp_path / "r.json").read_text())["solver"]
@@ -210,13 +197,13 @@ def test_without_a_compiler_mumps_serves(tmp_path):
 
 @needs_cc
 def test_with_a_compiler_the_command_line_uses_the_structured_solver(tmp_path):
-    r = _cli(tmp_path, {"SANTOS_LINEAR_SOLVER": "auto", "SANTOS_CACHE_DIR": str(tmp_path / "cache")})
+    r = predict_cli(tmp_path, {"SANTOS_LINEAR_SOLVER": "auto", "SANTOS_CACHE_DIR": str(tmp_path / "cache")})
     assert r.returncode == 0, r.stderr
     assert json.loads((tmp_path / "r.json").read_text())["solver"]["linear_solver"] == "structured"
     assert list((tmp_path / "cache" / "kernels").glob("kkt-*"))       # compiled once, into the cache
 
 
 def test_a_bad_linear_solver_mode_is_an_input_error(tmp_path):
-    r = _cli(tmp_path, {"SANTOS_LINEAR_SOLVER": "fastest"})
+    r = predict_cli(tmp_path, {"SANTOS_LINEAR_SOLVER": "fastest"})
     assert r.returncode == 2 and "SANTOS_LINEAR_SOLVER='fastest'" in r.stderr and "auto, structured, mumps" in r.stderr
     assert not (tmp_path / "r.json").exists()
