@@ -43,8 +43,8 @@
 #define ERR_SINGULAR (-4)
 
 static TLS int lead_next = 0;
-static TLS int errors = 0;
-static TLS int profile_used = -1;  /* the last factorisation's dense part: 1 profile, 0 Bunch-Kaufman (tests) */     /* calls that failed for a reason other than a singular matrix, in this thread */
+static TLS int errors = 0;         /* calls that failed for a reason other than a singular matrix, in this thread */
+static TLS int profile_used = -1;  /* the last factorisation's dense part: 1 profile, 0 Bunch-Kaufman (tests) */
 
 /* The leading count for the solves this thread starts next; clears the error count. */
 EXPORT void santos_kkt_lead(int n) { lead_next = n; errors = 0; }
@@ -426,8 +426,10 @@ static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
     k->max_r = max_r; k->max_grp_rows = max_rows;
     int ordered = order_dense(k, lead);
     if (ordered != 0) { kkt_free(k); return ordered; }
-    ALLOC(k->S, (size_t)nG * nG); ALLOC(k->Scopy, (size_t)nG * nG); ALLOC(k->Sw, nG + 1); ALLOC(k->Sperm, nG + 1); ALLOC(k->Skind, nG + 1);
-    ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->inv, k->foff[nb] + 1); ALLOC(k->perm, k->poff[nb] + 1); ALLOC(k->kind, k->poff[nb] + 1);
+    ALLOC(k->S, (size_t)nG * nG); ALLOC(k->Scopy, (size_t)nG * nG);
+    ALLOC(k->Sw, nG + 1); ALLOC(k->Sperm, nG + 1); ALLOC(k->Skind, nG + 1);
+    ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->inv, k->foff[nb] + 1);
+    ALLOC(k->perm, k->poff[nb] + 1); ALLOC(k->kind, k->poff[nb] + 1);
     ALLOC(k->Y, (size_t)max_rows * max_r + 1);
     ALLOC(k->Ad, (size_t)max_rows * max_r + 1); ALLOC(k->Yd, (size_t)max_rows * max_r + 1);
     ALLOC(k->U, (size_t)max_r * max_r + 1); ALLOC(k->work, (n > max_r ? n : max_r) + MAX_BLOCK + 1);
@@ -450,7 +452,10 @@ static int order_dense(Kkt *k, int lead) {
     int *nbr = calloc((size_t)nG + 1, sizeof(int));
     k->low = calloc((size_t)nG + 1, sizeof(int));
     k->two = calloc((size_t)nG + 1, 1);
-    if (!adj || !deg || !rcm || !seen || !partner || !final || !where || !nbr || !k->low || !k->two) { rc = ERR_MEMORY; goto done; }
+    if (!adj || !deg || !rcm || !seen || !partner || !final || !where || !nbr || !k->low || !k->two) {
+        rc = ERR_MEMORY;
+        goto done;
+    }
     for (int t = 0; t < k->ngg; ++t) {
         int i = k->gg_a[t], j = k->gg_b[t];
         adj[(size_t)i * nG + j] = adj[(size_t)j * nG + i] = 1;

@@ -78,8 +78,8 @@ TOL = 1e-4
 
 
 def _threads() -> int:
-    """Threads for the per-sample kernels in the VM: SANTOS_THREADS if set (a sweep's workers set 1: one case per core), else
-    the cores this process may use, at most 4."""
+    """Threads for the per-sample kernels in the VM: SANTOS_THREADS if set (a sweep's workers set 1: one case per
+    core), else the cores this process may use, at most 4."""
     raw = os.environ.get("SANTOS_THREADS", "").strip()
     if raw:
         if not raw.isdigit() or int(raw) < 1:
