@@ -41,12 +41,17 @@ _loaded: dict[Path, ca.Function] = {}
 _lock = threading.Lock()
 
 
+def env_mode(variable: str, modes: tuple[str, ...]) -> str:
+    """The environment variable's mode (the first of `modes` where unset); ValueError naming it otherwise."""
+    value = os.environ.get(variable, modes[0]).strip().lower() or modes[0]
+    if value not in modes:
+        raise ValueError(f"{variable}={value!r}: expected one of {', '.join(modes)}")
+    return value
+
+
 def mode() -> str:
     """SANTOS_KERNELS, checked."""
-    value = os.environ.get("SANTOS_KERNELS", "auto").strip().lower() or "auto"
-    if value not in MODES:
-        raise ValueError(f"SANTOS_KERNELS={value!r}: expected one of {', '.join(MODES)}")
-    return value
+    return env_mode("SANTOS_KERNELS", MODES)
 
 
 def cache_dir() -> Path:

@@ -9,7 +9,8 @@
  * multipliers, a joint-limit row's slack and multiplier, ...) that couples to no other block. This library
  * eliminates the local blocks (each factorised dense with Bunch-Kaufman pivoting), forms the Schur complement on
  * the control points and the unknowns that are blocks of their own (the rest ties' multipliers), factorises that
- * dense, and counts the inertia from both (Sylvester/Haynsworth): IPOPT's inertia test gets exact counts.
+ * within its profile (Bunch-Kaufman where a pivot is too small), and counts the inertia from both
+ * (Sylvester/Haynsworth): IPOPT's inertia test gets exact counts.
  *
  * It is loaded by IPOPT through its Pardiso interface (linear_solver "pardiso", pardisolib this library): the
  * entry points pardisoinit, pardiso and pardiso_ipopt_newinterface are Pardiso's. Phases: 11 analysis, 22
@@ -18,7 +19,7 @@
  * santos_kkt_lead(n) sets the leading count for the solves started afterwards in the calling thread (ocp/linsol.py
  * sets it before each IPOPT call; IPOPT analyses the matrix in the thread that runs the solve).
  *
- * Pure C99, no BLAS: compiled once per machine into the user cache (ocp/linsol.py); where no compiler exists
+ * Plain C11, no BLAS: compiled once per machine into the user cache (ocp/linsol.py); where no compiler exists
  * IPOPT keeps MUMPS.
  */
 #include <math.h>
@@ -198,7 +199,7 @@ typedef struct {
     int *rstart, *rcols;                    /* group g's support: rcols[rstart[g] .. rstart[g + 1]) */
     int *cp_r;                              /* coupling entry -> position of its G index in its group's support */
     int max_s, max_r, max_grp_rows;
-    double *S, *factors, *inv, *Sw;         /* S: nG x nG; the blocks' factors and inverses; Sw: work */
+    double *S, *factors, *inv;              /* S: nG x nG; the blocks' factors and inverses */
     int *Sperm, *perm;
     signed char *Skind, *kind;
     double *Y, *U, *work, *xg;              /* block work: Y (s x r), U (r x r) */
@@ -217,7 +218,7 @@ static void kkt_free(Kkt *k) {
     if (!k) return;
     void *ptrs[] = {k->gidx, k->blk, k->bpos, k->bstart, k->bmem, k->foff, k->poff, k->gg_e, k->gg_a, k->gg_b,
                     k->ll_e, k->ll_off, k->ll_offT, k->cp_e, k->cp_u, k->cp_g, k->ustart, k->grp_start,
-                    k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->inv, k->Sw, k->Sperm, k->perm,
+                    k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->inv, k->Sperm, k->perm,
                     k->Skind, k->kind, k->Y, k->U, k->work, k->xg, k->Ad, k->Yd, k->low, k->two, k->Scopy};
     for (size_t i = 0; i < sizeof ptrs / sizeof *ptrs; ++i) free(ptrs[i]);
     free(k);
@@ -427,7 +428,7 @@ static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
     int ordered = order_dense(k, lead);
     if (ordered != 0) { kkt_free(k); return ordered; }
     ALLOC(k->S, (size_t)nG * nG); ALLOC(k->Scopy, (size_t)nG * nG);
-    ALLOC(k->Sw, nG + 1); ALLOC(k->Sperm, nG + 1); ALLOC(k->Skind, nG + 1);
+    ALLOC(k->Sperm, nG + 1); ALLOC(k->Skind, nG + 1);
     ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->inv, k->foff[nb] + 1);
     ALLOC(k->perm, k->poff[nb] + 1); ALLOC(k->kind, k->poff[nb] + 1);
     ALLOC(k->Y, (size_t)max_rows * max_r + 1);

@@ -22,7 +22,6 @@ from __future__ import annotations
 import ctypes
 import functools
 import hashlib
-import os
 import platform
 import sys
 import threading
@@ -42,10 +41,7 @@ _lock = threading.Lock()
 
 def mode() -> str:
     """SANTOS_LINEAR_SOLVER, checked."""
-    value = os.environ.get("SANTOS_LINEAR_SOLVER", "auto").strip().lower() or "auto"
-    if value not in MODES:
-        raise ValueError(f"SANTOS_LINEAR_SOLVER={value!r}: expected one of {', '.join(MODES)}")
-    return value
+    return compiled.env_mode("SANTOS_LINEAR_SOLVER", MODES)
 
 
 def _path(source: bytes, cc: tuple[str, str]) -> Path:

@@ -64,10 +64,6 @@ WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": F
 # 0.28-1.42 s against 0.33-1.53 s in the same run, up to 3x faster on the heavy tasks' moved targets. The full
 # grid keeps the monotone barrier, which the same benchmark found better there (docs/performance.md)
 ADAPTIVE = {"preview", "preview_far"}
-# compiled kernels run serially: 2.4 MB of straight-line code per sample gains little from a second thread, whose
-# start costs more (whole `predict` processes 0.89x the wall and CPU time of two threads, the same iterations), and
-# the second core stays free. The kernels in CasADi's VM keep THREADS (they scale 2x) (docs/performance.md)
-SERIAL_COMPILED = True
 PARALLEL_TARGETS = 8    # hand targets from which their kernels run on all cores (a path: one per sample)
 # IPOPT's tolerance on its scaled optimality error for a grid whose solution is a result (feasibility stays at
 # constr_viol_tol 1e-6). At 1e-4 instead of 1e-6 the solve ends with its barrier stage at mu ~ 3e-5, where the error
@@ -229,8 +225,10 @@ class NLP:
         """The NLP in MX: g, f and their exact derivatives from the mapped kernels."""
         k, n, N, nt, nw, m = self.kernels, self.n, self.N, self.nt, self.nw, self.m
         par = ("thread", THREADS) if THREADS > 1 else ()       # per-sample kernels run on all cores
-        # ... those in CasADi's VM; a compiled kernel runs serially (SERIAL_COMPILED)
-        par_c = {name: () if SERIAL_COMPILED and name in self._found else par for name in COMPILED}
+        # ... those in CasADi's VM. A compiled kernel runs serially: 2.4 MB of straight-line code per sample gains
+        # little from a second thread, whose start costs more (whole `predict` processes 0.89x the wall and CPU
+        # time of two threads, the same iterations), and the second core stays free (docs/performance.md)
+        par_c = {name: () if name in self._found else par for name in COMPILED}
         # the hand-target kernels too where a path puts a target at every sample (a few waypoints: serial)
         par_t = par if nt >= PARALLEL_TARGETS else ()
         sample_map, target_q_map = _dm(self.sample_map), _dm(self.target_q_map)
