@@ -13,6 +13,12 @@ from .data import ErgonomicsError
 __all__ = ["rula_table_a", "rula_table_b", "rula_table_c", "rula_grand_score", "rula_action_level",
            "rula_force_score", "rula_upper_arm_score", "rula_lower_arm_score", "rula_wrist_score", "rula_trunk_score"]
 
+def _deg(angle: float) -> float:
+    """An angle (deg) rounded to 1e-9 deg before it meets a band edge: angles from the kinematics carry rounding
+    noise (90 deg of flexion comes out as 90.00000000000001 on some CPUs), and RULA's bands include their edges."""
+    return round(float(angle), 9)
+
+
 # Table A: rows (upper arm 1-6, lower arm 1-3), columns wrist 1-4, each (wrist twist 1, wrist twist 2)
 _TABLE_A = {
     (1, 1): ((1, 2), (2, 2), (2, 3), (3, 3)), (1, 2): ((2, 2), (2, 2), (3, 3), (3, 3)),
@@ -92,19 +98,19 @@ def rula_upper_arm_score(flexion_deg: float, abducted: bool = False, shoulder_ra
                          supported: bool = False) -> int:
     """Upper arm vs. the trunk: 20 deg extension to 20 deg flexion 1; > 20 ext or 20-45 flex 2; 45-90 3; > 90 4;
     +1 abducted, +1 shoulder raised, -1 supported (flexion positive, extension negative)."""
-    a = flexion_deg
+    a = _deg(flexion_deg)
     s = 1 if -20 <= a <= 20 else 2 if a < -20 or a <= 45 else 3 if a <= 90 else 4
     return max(1, s + int(abducted) + int(shoulder_raised) - int(supported))
 
 
 def rula_lower_arm_score(elbow_flexion_deg: float, across_or_out: bool = False) -> int:
     """Lower arm: 60-100 deg flexion 1, otherwise 2; +1 working across the midline or out to the side."""
-    return (1 if 60 <= elbow_flexion_deg <= 100 else 2) + int(across_or_out)
+    return (1 if 60 <= _deg(elbow_flexion_deg) <= 100 else 2) + int(across_or_out)
 
 
 def rula_wrist_score(flexion_deg: float, deviated: bool = False, neutral_deg: float = 5.0) -> int:
     """Wrist: neutral 1; up to 15 deg flexion or extension 2; more 3; +1 bent from the midline (deviation)."""
-    a = abs(flexion_deg)
+    a = abs(_deg(flexion_deg))
     return (1 if a < neutral_deg else 2 if a <= 15 else 3) + int(deviated)
 
 
@@ -112,7 +118,7 @@ def rula_trunk_score(flexion_deg: float, twisted: bool = False, side_bent: bool 
                      upright_deg: float = 5.0) -> int:
     """Trunk: upright 1; 0-20 deg flexion 2; 20-60 3; > 60 4; extension scored 2 (docs/ergonomics.md);
     +1 twisted, +1 side-bent."""
-    a = flexion_deg
+    a = _deg(flexion_deg)
     s = 1 if abs(a) < upright_deg else 2 if a < 0 or a <= 20 else 3 if a <= 60 else 4
     return s + int(twisted) + int(side_bent)
 
