@@ -90,6 +90,9 @@ def test_rula_component_scores_follow_the_definitions():
     assert [rula_upper_arm_score(a) for a in (-30, -20, 0, 20, 30, 45, 60, 90, 120)] == [2, 1, 1, 1, 2, 2, 3, 3, 4]
     assert rula_upper_arm_score(60, abducted=True, shoulder_raised=True) == 5
     assert rula_upper_arm_score(0, supported=True) == 1                        # never below 1
+    # band edges are inclusive, and rounding noise from the kinematics does not move an angle across one
+    assert [rula_upper_arm_score(90 + 1e-12), rula_upper_arm_score(20 + 1e-12), rula_trunk_score(60 + 1e-12)] == [3, 1, 3]
+    assert rula_upper_arm_score(90 + 1e-6) == 4 and rula_lower_arm_score(100 + 1e-12) == 1
     assert [rula_lower_arm_score(a) for a in (30, 60, 80, 100, 120)] == [2, 1, 1, 1, 2]
     assert rula_lower_arm_score(80, across_or_out=True) == 2
     assert [rula_wrist_score(a) for a in (0, 10, -15, 30)] == [1, 2, 2, 3] and rula_wrist_score(0, deviated=True) == 2
