@@ -7,11 +7,14 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.special import ndtr
 
 from .data import ErgonomicsError, ergonomics_data
 
 __all__ = ["percent_capable", "strength_band", "compression_band"]
+
+# math.erfc elementwise: the normal distribution without scipy.special, whose import (0.11 s) every
+# `python -m solver predict` paid (docs/performance.md)
+_erfc = np.frompyfunc(math.erfc, 1, 1)
 
 
 def percent_capable(tau_required: Any, mean: Any, sd: Any) -> np.ndarray:
@@ -20,7 +23,7 @@ def percent_capable(tau_required: Any, mean: Any, sd: Any) -> np.ndarray:
     if np.any(s <= 0) or np.any(mu <= 0):
         raise ErgonomicsError("strength mean and SD must be positive")
     z = (mu - tau) / s
-    return 100.0 * ndtr(z)
+    return 50.0 * np.asarray(_erfc(-z / math.sqrt(2.0)), float)   # 100 Phi(z), Phi(z) = erfc(-z / sqrt 2) / 2
 
 
 def compression_band(force_N: float, data: dict | None = None) -> str:
