@@ -13,8 +13,11 @@ kernels cost what the model-specific ones did (research note on speed levers).
 from __future__ import annotations
 
 import hashlib
+import json
+import os
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -73,19 +76,70 @@ def _masks(model: Model) -> dict[str, np.ndarray]:
 
 
 _family: list = []
+# what the family's outer bodies are made from: their union of masks is kept on disk under a hash of these files'
+# bytes (making the six bodies is 0.15-0.25 s of every process's first layout; docs/performance.md). A stale file
+# could only split the family into more layouts (more kernels to build), never give wrong numbers: layout() always
+# adds the model's own masks
+_FAMILY_SOURCES = ("rigs/santos21.toml", "rigs/bodies.toml", "solver/bodies/__init__.py",
+                   "solver/bodies/population.py", "solver/bodies/scaling.py", "solver/bodies/rigfile.py",
+                   "solver/model.py", "solver/rig.py", "solver/params.py")
+_FAMILY_VERSION = 1
+
+
+def _family_file() -> Path | None:
+    """The disk file of the family's masks (in the user cache folder, beside the compiled kernels), or None
+    where a source is missing."""
+    from .ocp.compiled import cache_dir
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256(f"santos-family-masks/{_FAMILY_VERSION}".encode())
+    for name in _FAMILY_SOURCES:
+        try:
+            h.update((root / name).read_bytes())
+        except OSError:
+            return None
+    return cache_dir().parent / "layouts" / f"family-{h.hexdigest()[:32]}.json"
+
+
+def _read_family(path: Path | None) -> tuple[bytes, dict[str, np.ndarray]] | None:
+    if path is None or not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+        union = {k: np.array(v, dtype=bool) for k, v in doc["masks"].items()}
+        return bytes.fromhex(doc["structure"]), union
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None                          # unreadable: made again and written anew
+
+
+def _write_family(path: Path | None, structure: bytes, union: dict[str, np.ndarray]) -> None:
+    """Written atomically; where the cache folder cannot be written, kept in memory only."""
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+        tmp.write_text(json.dumps({"structure": structure.hex(), "masks": {k: v.tolist() for k, v in union.items()}}))
+        os.replace(tmp, path)
+    except OSError:
+        pass
 
 
 def _family_masks(model: Model) -> dict[str, np.ndarray] | None:
     """The union of the masks of the family's outer bodies (smallest and largest of each sex), where the model
     shares their structure: so that every body of the family has one layout, whichever entries its scaling
-    happens to leave at zero."""
+    happens to leave at zero. Made once per machine and source version (_family_file), then read."""
     if not _family:
-        from .bodies import body_model
-        outer = [body_model(sex, percentile=p) for sex in ("female", "male") for p in (1, 50, 99)]
-        union = _masks(outer[0])
-        for m in outer[1:]:
-            union = {k: union[k] | v for k, v in _masks(m).items()}
-        _family.append((_structure(outer[0]), union))
+        path = _family_file()
+        found = _read_family(path)
+        if found is None:
+            from .bodies import body_model
+            outer = [body_model(sex, percentile=p) for sex in ("female", "male") for p in (1, 50, 99)]
+            union = _masks(outer[0])
+            for m in outer[1:]:
+                union = {k: union[k] | v for k, v in _masks(m).items()}
+            found = (_structure(outer[0]), union)
+            _write_family(path, *found)
+        _family.append(found)
     structure, union = _family[0]
     return union if _structure(model) == structure else None
 

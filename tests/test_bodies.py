@@ -323,3 +323,32 @@ def test_readme_bodies_table_is_current():
         worst = min(r.ergonomics["percent_capable_by_joint"].items(), key=lambda kv: kv[1]["min"])
         assert worst[0] == joint and worst[1]["band"] == band
     assert "beyond its strength" in text.split("\n\n")[0]
+
+
+def test_the_family_masks_are_kept_on_disk_and_a_bad_file_is_made_again(monkeypatch, tmp_path):
+    """The union of the family's masks (solver/params.py) is made once per machine and source version, then read
+    (0.15-0.25 s off every process's first layout); an unreadable file is made again; the layouts are the same."""
+    from solver import params
+    monkeypatch.setenv("SANTOS_CACHE_DIR", str(tmp_path))
+    models = [body_model("female", percentile=5), load_model(), body_model("male", stature=1.9, mass=110)]
+
+    def fresh_keys() -> list[str]:
+        monkeypatch.setattr(params, "_family", [])
+        monkeypatch.setattr(params, "_layouts", {})
+        return [params.layout(m).key for m in models]
+
+    made = fresh_keys()
+    path = params._family_file()
+    assert path is not None and path.parent == tmp_path / "layouts" and path.is_file()
+    assert len(set(made)) == 1                                  # one layout for the whole family
+    stamp = path.stat().st_mtime_ns
+    import solver.bodies as bodies
+    with monkeypatch.context() as m:                            # read: no body is made
+        m.setattr(bodies, "body_model", lambda *a, **k: pytest.fail("the family was made again"))
+        assert fresh_keys() == made
+    assert path.stat().st_mtime_ns == stamp
+    for bad in ("{not json", json.dumps({"structure": "zz", "masks": {}}), json.dumps([1, 2])):
+        path.write_text(bad)
+        assert fresh_keys() == made
+        assert params._read_family(path) is not None            # and written anew
+    assert not list(path.parent.glob(".*.tmp"))
