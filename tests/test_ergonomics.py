@@ -316,3 +316,34 @@ def test_posture_angles_are_rula_segment_angles(model):
     # and the scores they give
     assert rula_upper_arm_score(angles(shoulder_flexion=90)["upper_arm_flexion"]) == 3
     assert rula_trunk_score(angles(spine1_flexion=30)["trunk_flexion"]) == 3
+
+
+def test_fatigue_over_a_shift_is_the_three_compartment_model_cycle_after_cycle():
+    """fatigue_over_shift runs a cycle as one CasADi function: the same numbers as three_compartment's numpy steps
+    followed by the exact rest, cycle after cycle, and the same stop at the periodic steady state."""
+    from scipy.linalg import expm
+    from solver.ergonomics import ergonomics_data, fatigue_over_shift
+    data = ergonomics_data()
+    e, regions = data["endurance"], ["shoulder", "elbow", "trunk"]
+    F = np.array([e["fatigue_FR"][r][0] for r in regions])
+    R = np.array([e["fatigue_FR"][r][1] for r in regions])
+    times = np.linspace(0.0, 2.0, 51)
+    fraction = np.column_stack([0.6 * np.sin(np.pi * times / 2.0) ** 2, 0.3 + 0.0 * times, 1.4 * times / 2.0])
+    dt, period = 0.04, 60.0 / 6.0
+    t = np.arange(0.0, 2.0, dt)
+    work = np.column_stack([np.interp(t, times, np.minimum(fraction[:, j], 1.0)) for j in range(3)])
+    rest = [expm(np.array([[-e["LR"] - f, 0, 0], [e["LR"], 0, r], [f, 0, -r]]) * (period - 2.0)) for f, r in zip(F, R)]
+    state, lowest, cycles = None, np.ones(3), 0
+    for cycles in range(1, int(8 * 3600 / period) + 1):
+        MA, MR, MF, low = three_compartment(work, dt, F, R, e["LD"], e["LR"], state)
+        lowest = np.minimum(lowest, low)
+        x = np.array([M @ np.array([a, b, c]) for M, a, b, c in zip(rest, MA, MR, MF)])
+        if state is not None and np.max(np.abs(x[:, 2] - state[2])) < 1e-6:
+            break
+        state = (x[:, 0], x[:, 1], x[:, 2])
+    got = fatigue_over_shift(times, fraction, regions, 6.0, 8.0, data, dt)
+    assert got["cycles_simulated"] == cycles and 1 < cycles < got["cycles_in_shift"]
+    assert np.allclose(got["residual_capacity_min"], lowest, rtol=0, atol=1e-12)
+    assert lowest[2] < lowest[1] < 1.0                         # the heavier load tires more
+    with pytest.raises(ErgonomicsError, match="target load"):
+        fatigue_over_shift(times, np.where(times[:, None] > 1, np.nan, fraction), regions, 6.0, 8.0, data, dt)

@@ -4,8 +4,10 @@ three-compartment model of Xia & Frey-Law 2008 with Frey-Law, Looft & Heitsman 2
 Fractions of maximum voluntary contraction (MVC), times in s unless named otherwise."""
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from .data import ErgonomicsError, ergonomics_data, fraction_mvc as _fraction
@@ -52,12 +54,13 @@ def potvin_mae(duty_cycle: Any) -> np.ndarray:
     return 1.0 - np.power(np.maximum(dc - 1.0 / 28800.0, 0.0), 0.24)
 
 
-def _step_3cc(MA: np.ndarray, MR: np.ndarray, MF: np.ndarray, tl: Any, dt: float, F: np.ndarray, R: np.ndarray,
-              LD: float, LR: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _step_3cc(MA: Any, MR: Any, MF: Any, tl: Any, dt: float, F: Any, R: Any, LD: float, LR: float,
+              where: Any = np.where, minimum: Any = np.minimum) -> tuple[Any, Any, Any]:
     """One explicit Euler step of Xia & Frey-Law 2008 under target load tl: the controller C moves resting units
-    into activity (at rate LD, limited by what rests) until MA meets tl, or relaxes the excess (rate LR)."""
+    into activity (at rate LD, limited by what rests) until MA meets tl, or relaxes the excess (rate LR). On numpy
+    arrays, or on CasADi SX with where=casadi.if_else, minimum=casadi.fmin (_cycle_function)."""
     gap = tl - MA
-    C = np.where(gap > 0, LD * np.minimum(gap, MR), LR * gap)
+    C = where(gap > 0, LD * minimum(gap, MR), LR * gap)
     FA, RF = F * MA, R * MF
     return MA + dt * (C - FA), MR + dt * (RF - C), MF + dt * (FA - RF)
 
@@ -76,6 +79,23 @@ def three_compartment(target: np.ndarray, dt: float, F: np.ndarray, R: np.ndarra
         MA, MR, MF = _step_3cc(MA, MR, MF, tl, dt, F, R, LD, LR)
         lowest = np.minimum(lowest, MA + MR)
     return MA, MR, MF, lowest
+
+
+@lru_cache(maxsize=8)
+def _cycle_function(steps: int, n: int, dt: float, LD: float, LR: float) -> ca.Function:
+    """One cycle of fatigue_over_shift as one CasADi function: three_compartment over the `steps` steps of the
+    motion (the same _step_3cc), then the rest by its exact transition matrices. (MA, MR, MF, TL (n, steps), F, R,
+    REST (n, 9): each joint's 3x3 matrix row by row) -> (MA, MR, MF after the rest, lowest MA + MR in the motion).
+    On the SX virtual machine a shift's cycles take ~10 ms instead of 0.2 s of numpy calls (docs/performance.md)."""
+    MA0, MR0, MF0, F, R = (ca.SX.sym(name, n) for name in ("MA", "MR", "MF", "F", "R"))
+    TL, REST = ca.SX.sym("TL", n, steps), ca.SX.sym("REST", n, 9)
+    MA, MR, MF = MA0, MR0, MF0
+    lowest = MA + MR
+    for k in range(steps):
+        MA, MR, MF = _step_3cc(MA, MR, MF, TL[:, k], dt, F, R, LD, LR, ca.if_else, ca.fmin)
+        lowest = ca.fmin(lowest, MA + MR)
+    after = [REST[:, 3 * i] * MA + REST[:, 3 * i + 1] * MR + REST[:, 3 * i + 2] * MF for i in range(3)]
+    return ca.Function("cycle_3cc", [MA0, MR0, MF0, TL, F, R, REST], [*after, lowest])
 
 
 def sustained_endurance_s(F: Any, R: Any, fraction_mvc: float, LD: float = 10.0, LR: float = 10.0,
@@ -145,24 +165,26 @@ def fatigue_over_shift(times: np.ndarray, fraction: np.ndarray, regions: list[st
         raise ErgonomicsError(f"{cycles_per_minute:g} cycles per minute leave less time per cycle than the motion "
                               f"takes ({duration:g} s)")
     t_motion = np.arange(0.0, duration, dt)
-    work = np.column_stack([np.interp(t_motion, times - times[0], np.minimum(fraction[:, j], 1.0))
-                            for j in range(fraction.shape[1])])
+    work = _fraction(np.column_stack([np.interp(t_motion, times - times[0], np.minimum(fraction[:, j], 1.0))
+                                      for j in range(fraction.shape[1])]), "target load")
     # the rest of each cycle (no target load) is linear: x' = A x with x = (MA, MR, MF), solved exactly
     from scipy.linalg import expm
     LR = e["LR"]
     rest_s = period - duration
     rest = [expm(np.array([[-LR - f, 0.0, 0.0], [LR, 0.0, r], [f, 0.0, -r]]) * rest_s) for f, r in zip(F, R)]
     cycles = max(1, int(shift_hours * 3600.0 / period))
-    state, lowest = None, np.ones(fraction.shape[1])
+    n = fraction.shape[1]
+    cycle = _cycle_function(len(t_motion), n, dt, float(e["LD"]), float(LR))
+    args = [ca.DM(work.T), ca.DM(F), ca.DM(R), ca.DM(np.array([M.ravel() for M in rest]))]
+    state, lowest, previous = [ca.DM(np.zeros(n)), ca.DM(np.ones(n)), ca.DM(np.zeros(n))], np.ones(n), None
     done = 0
     for done in range(1, cycles + 1):
-        MA, MR, MF, low = three_compartment(work, dt, F, R, e["LD"], LR, state)
-        lowest = np.minimum(lowest, low)
-        x = np.array([M @ np.array([a, b, c]) for M, a, b, c in zip(rest, MA, MR, MF)])
-        new = (x[:, 0], x[:, 1], x[:, 2])
-        if state is not None and np.max(np.abs(new[2] - state[2])) < 1e-6:     # periodic steady state
+        *state, low = cycle(*state, *args)
+        lowest = np.minimum(lowest, np.array(low).ravel())
+        MF = np.array(state[2]).ravel()
+        if previous is not None and np.max(np.abs(MF - previous)) < 1e-6:     # periodic steady state
             break
-        state = new
+        previous = MF
     return {"residual_capacity_min": lowest, "cycles_simulated": done, "cycles_in_shift": cycles,
             "duty_cycle": duration / period}
 
