@@ -148,7 +148,9 @@ def test_a_machine_without_a_compiler_still_predicts(tmp_path):
     r = predict_cli(tmp_path, {"SANTOS_KERNELS": "auto", "SANTOS_CACHE_DIR": str(cache), "CC": str(tmp_path / "no-cc")})
     assert r.returncode == 0, r.stderr
     assert json.loads((tmp_path / "r.json").read_text())["solver"]["success"]
-    assert not cache.exists() or not any(cache.rglob("*"))      # nothing compiled, nothing started
+    # nothing compiled, nothing started: the cache holds at most the family's masks (solver/params.py)
+    kept = [p.relative_to(cache) for p in cache.rglob("*") if p.is_file()] if cache.exists() else []
+    assert all(p.parts[0] == "layouts" for p in kept), kept
 
 
 def test_a_bad_kernel_mode_is_an_input_error(tmp_path):
