@@ -206,7 +206,7 @@ class Predictor:
         coarse one with the larger first barrier if `far`."""
         opts, model = bound.task.options, bound.model
         n_samples = len(bound.task.times)
-        coarse_n = opts.coarse_samples if 3 <= opts.coarse_samples < n_samples else 0
+        coarse_n = opts.coarse_grid() if 3 <= opts.coarse_grid() < n_samples else 0
         cold = not warm or opts.multistart > 1
         mode = "duals_far" if far else "duals"
         staged = warm and duals and preview               # a preview, then a full-grid draft, then its refinement

@@ -110,9 +110,20 @@ class Options:
     max_iterations: int = 1000
     hessian: str = "exact"
     seed: int = 0
-    coarse_samples: int = 11
+    coarse_samples: int | None = None      # None: coarse_grid()'s default for the control points
+
+    def coarse_grid(self) -> int:
+        """Samples of the first solve's coarse grid (0: none): coarse_samples if given, else 11 samples per 8
+        control points, at least 11. The paper's tasks (8 control points) have 11; a grid with fewer samples than
+        control points leaves the spline between its samples loose, and the full grid then starts far from its
+        optimum (a 5 s task with 20 control points: 113 full-grid iterations from 11 samples, 36 from 28;
+        docs/performance.md)."""
+        if self.coarse_samples is not None:
+            return self.coarse_samples
+        return max(COARSE_SAMPLES, -(-COARSE_SAMPLES * self.control_points // 8))
 
 
+COARSE_SAMPLES = 11   # the coarse grid of the paper's tasks (8 control points): Options.coarse_grid()
 _OPTION_FIELDS = set(Options.__dataclass_fields__)
 
 
@@ -389,5 +400,6 @@ def _options(raw: Any) -> Options:
         max_iterations=_int(o.get("max_iterations", 1000), "options.max_iterations", 1),
         hessian=hessian,
         seed=_int(o.get("seed", 0), "options.seed", 0),
-        coarse_samples=_int(o.get("coarse_samples", 11), "options.coarse_samples", 0),
+        coarse_samples=None if o.get("coarse_samples") is None
+        else _int(o["coarse_samples"], "options.coarse_samples", 0),
     )

@@ -49,6 +49,8 @@ def write(tmp_path: Path, doc: dict | str, name: str = "task.json") -> Path:
     (lambda d: d["options"].update(control_points=3), r"options\.control_points must be at least 4"),
     (lambda d: d["options"].update(tolerance=-0.001), r"options\.tolerance must be positive"),
     (lambda d: d["options"].update(rest_to_rest="yes"), r"options\.rest_to_rest must be true or false"),
+    (lambda d: d["options"].update(coarse_samples=-1), r"options\.coarse_samples must be at least 0, got -1"),
+    (lambda d: d["options"].update(coarse_samples=True), r"options\.coarse_samples must be an integer, got true"),
     (lambda d: d.update(path={"times": [0, 1], "points": [[0, 0, 0]]}), r"path: 2 times but 1 points"),
     (lambda d: d.update(speed=3), r"task: unknown field 'speed'"),
 ])

@@ -17,7 +17,7 @@ from solver.bind import UnreachableError, bind
 from solver.ocp.nlp import ProblemSpec, nlp_for
 from solver.predictor import PredictionCancelled, Predictor, predict
 from solver.result import Result, ResultError
-from solver.task import Task
+from solver.task import Options, Task
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "solver" / "examples"
@@ -274,6 +274,25 @@ def test_progress_can_stop_the_solve(model):
 def test_iteration_limit_is_a_failure_not_a_success(model):
     r = predict(Task.from_dict(small_task(options={"max_iterations": 2, "coarse_samples": 0})), model)
     assert not r.success and r.solver["status"] == "Maximum_Iterations_Exceeded"
+
+
+def test_the_coarse_grid_grows_with_the_control_points(model):
+    """Without coarse_samples the first solve's grid has 11 samples per 8 control points, at least 11 (the paper's
+    tasks keep 11); a given number is kept, 0 turns the coarse solve off, and a task written out reads back the
+    same. The solve reports the grid it used."""
+    assert [Options(control_points=c).coarse_grid() for c in (4, 6, 8, 10, 12, 20)] == [11, 11, 11, 14, 17, 28]
+    assert Options(control_points=20, coarse_samples=13).coarse_grid() == 13
+    assert Options(control_points=20, coarse_samples=0).coarse_grid() == 0
+    task = Task.from_dict(small_task(options={"control_points": 12, "max_iterations": 2}))
+    assert task.options.coarse_samples is None and task.options.coarse_grid() == 17
+    again = Task.from_dict(json.loads(json.dumps(task.to_dict())))
+    assert again.options == task.options
+    assert Task.from_dict(small_task(options={"coarse_samples": None})).options.coarse_grid() == 11
+    r = predict(task, model, assessment=False)            # two iterations a phase: only the grids matter here
+    assert r.solver["coarse_samples"] == 17 and len(r.times) == 21
+    r = predict(Task.from_dict(small_task(options={"control_points": 12, "max_iterations": 2,
+                                                   "coarse_samples": 25})), model, assessment=False)
+    assert r.solver["coarse_samples"] == 0                # not coarser than the 21 samples of the task: no coarse grid
 
 
 def test_readme_examples_table_is_current(results):
