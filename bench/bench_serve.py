@@ -104,7 +104,9 @@ class Service:
 
 def phases(data: dict) -> str:
     its = data["solver"]["iterations_best_start"]
-    return "+".join(str(its[k]) for k in ("coarse", "draft", "full") if k in its)
+    way = " <" if data["solver"].get("motion_from") == "preview" else ""   # the motion from the preview's way
+    return "+".join(str(its[k]) for k in ("coarse", "draft", "full") if k in its) + \
+        (f" p{its['from_preview']}{way}" if "from_preview" in its else "")
 
 
 def run(tree: Path, name: str, label: str, rows: dict) -> None:

@@ -3,7 +3,7 @@
 re-solves from its result after the end target moved up 2 cm and 5 cm and after the load grew 20 %, each with
 the time to its coarse preview where the tree has previews. With --compare TREE the same in another checkout, in
 turn, so both see the same machine load. Where the tree hands over a full-grid draft after the preview, its time
-is printed too, with the iterations per phase. As in the solver service, the re-solves' problems are built after
+is printed too, with the iterations per phase ("p N": the preview way of the race to the motion, N iterations; "<" where it won). As in the solver service, the re-solves' problems are built after
 the cold solve (Predictor.prepare_warm, where the tree has it), before the re-solves are timed. The kernels
 follow SANTOS_KERNELS (ocp/compiled.py) in both trees.
 
@@ -39,7 +39,9 @@ def shown(t0):
     return " ".join(f"{at[s] - t0:>7.2f}" if s in at else f"{'-':>7}" for s in ("coarse", "draft"))
 def phases(r):
     its = r.solver["iterations_best_start"]
-    return "+".join(str(its[k]) for k in ("coarse", "draft", "full") if k in its)
+    way = " <" if r.solver.get("motion_from") == "preview" else ""   # the motion from the preview's way (the race)
+    return "+".join(str(its[k]) for k in ("coarse", "draft", "full") if k in its) + \
+        (f" p{its['from_preview']}{way}" if "from_preview" in its else "")
 t = time.perf_counter(); r = p.predict(Task.from_dict(d), assessment=False, **kw); cold = time.perf_counter() - t
 if hasattr(p, "prepare_warm"):      # as the solver service does after answering: the re-solves' problems built ahead
     p.prepare_warm(r)

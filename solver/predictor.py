@@ -78,7 +78,7 @@ class Predictor:
         state, model = getattr(result, "state", None), self._last_model
         if not isinstance(state, SolverState) or model is None or state.full.layout != layout(model).key:
             return
-        for warm in ("duals", "draft", "refine"):
+        for warm in ("duals", "draft", "refine", ""):             # "": the race's second way (_Race)
             nlp_for(model, state.full.spec.but(warm=warm))
         if state.coarse is not None:
             nlp_for(model, state.coarse.spec.but(warm="preview"))
@@ -168,7 +168,7 @@ class Predictor:
                     "best_start": ev.solver["start"], "wall_time_s": time.perf_counter() - t_start,
                     "build_time_s": build_s, "objective": opts.objective, "objective_value": ev.objective_value,
                     "hessian": opts.hessian, "control_points": opts.control_points,
-                    "linear_solver": ev.solver["linear_solver"],
+                    "linear_solver": ev.solver["linear_solver"], "motion_from": ev.solver["motion_from"],
                     "warm_start": (problems["draft"] or problems["warm"]).spec.warm if problems["warm"] else "",
                     "coarse_start": problems["coarse"].spec.warm if problems["coarse"] is not None else ""},
             initial_guess={"total_J": guess.energy.total_J, "objective_value": guess.objective_value,
@@ -218,6 +218,9 @@ class Predictor:
                 if staged and coarse_n
                 else None,
                 "full": nlp_for(model, self._spec(bound, n_samples)) if cold else None,
+                # the second way of a staged re-solve's race (_Race): the cold solve's full grid
+                "from_preview": nlp_for(model, self._spec(bound, n_samples))
+                if staged and coarse_n and CONCURRENT_PREVIEW else None,
                 "coarse": nlp_for(model, self._spec(bound, coarse_n, "far" if far else "", start_only=True))
                 if coarse_n and cold
                 else None}
@@ -253,7 +256,8 @@ class Predictor:
         """Start k. Cold: the coarse grid, then the full one from its control points. Warm from a previous
         solve's state: the full grid from the previous full state; with a preview, the coarse grid from that state
         first, and the full grid as a draft from it, then refined from the draft's state. Without a state, a polish
-        on the full grid. The coarse motion and the draft go to `preview`."""
+        on the full grid. The coarse motion and the draft go to `preview`. Where the preview runs in a second
+        thread beside the draft, that thread then races the draft to the motion (_Race)."""
         n = bound.model.n_dof
         if k == 0 and problems["warm"] is not None:
             if problems["draft"] is not None and warm is not None:     # the refinement's state: the draft's end
@@ -269,10 +273,25 @@ class Predictor:
         states: dict[str, PhaseState] = {}
         P_start = P
         progress_lock = threading.Lock()
+        race: _Race | None = None
+        coarse_done = threading.Event()                  # the coarse preview has been handed over (or failed)
 
-        def run(phase: str, nlp: NLP, state: PhaseState | None, P: np.ndarray) -> tuple[np.ndarray, dict]:
-            """One phase's IPOPT solve (from P, or a warm phase's own start) and its preview hand-over."""
+        def run(phase: str, nlp: NLP, state: PhaseState | None, P: np.ndarray,
+                clock: int | None = None) -> tuple[np.ndarray, dict] | None:
+            """One phase's IPOPT solve (from P, or a warm phase's own start) and its preview hand-over. clock: the
+            race's clock at the phase's start, where it is one of the race's ways (None if it is not); returns None
+            where the race stopped it."""
+            way = "preview" if phase == "from_preview" else "draft"
+            beaten = False                                      # the race stopped this phase
+
             def report(it: int, f: float, infeasibility: Callable[[], float]) -> bool:
+                if clock is not None and race is not None:
+                    if way == "draft" and clock + it >= RACE_AFTER:
+                        race.go.set()
+                    if race.beaten(way, clock + it):
+                        nonlocal beaten
+                        beaten = True
+                        return False
                 if progress is not None:
                     event = {"event": "iteration", "start": k, "phase": phase, "iteration": it, "objective": f,
                              "infeasibility": infeasibility()}
@@ -291,10 +310,12 @@ class Predictor:
                                                report, (state.lam_x, state.lam_g) if state is not None else None, x0)
             states[phase] = PhaseState(self._spec(bound, nlp.N), layout(bound.model).key, *end)
             phase_iterations[phase] = int(stats.get("iter_count", 0))
+            if stopped and beaten and not self._cancel.is_set():
+                return None                                    # the other way reached the motion first
             if stopped or self._cancel.is_set():
                 raise PredictionCancelled("the solve was stopped on request")
             if phase == "draft" and beside is not None:        # the coarse preview is handed over first
-                beside.join()
+                coarse_done.wait()
                 if beside.failed is not None:
                     raise beside.failed
             if phase in ("coarse", "draft") and preview is not None and not preview(P, stats, phase):
@@ -304,35 +325,119 @@ class Predictor:
 
         phases = [(phase, nlp, state) for phase, nlp, state in phases if nlp is not None]
         beside: _Beside | None = None
+        alternative: dict[str, Any] = {}
         if CONCURRENT_PREVIEW and len(phases) == 3 and phases[0][0] == "coarse" and phases[1][0] == "draft" \
                 and all(nlp.linear_solver == "structured" and nlp.compiled for _, nlp, _ in phases[:2]):
             # a warm re-solve's coarse preview in a second thread, beside the full grid's draft: both start from
             # the previous solve's state, and the structured linear solver and the compiled kernels leave the
-            # second core free (docs/performance.md)
-            beside = _Beside(lambda: run(*phases[0], P))
+            # second core free (docs/performance.md). That thread then races the draft to the motion, from the
+            # preview's control points on the cold solve's full grid.
+            race = _Race() if problems.get("from_preview") is not None else None
+
+            def second() -> None:
+                try:
+                    done = run(*phases[0], P)
+                finally:
+                    coarse_done.set()
+                if race is None or done is None:
+                    return
+                race.go.wait()
+                clock = max(RACE_AFTER, int(np.ceil(phase_iterations["coarse"] * COARSE_SHARE)))
+                if self._cancel.is_set() or race.beaten("preview", clock):
+                    race.end("preview", clock, False)
+                    return
+                try:
+                    ended = run("from_preview", problems["from_preview"], None, done[0], clock)
+                except BaseException:
+                    race.end("preview", clock, False)
+                    raise
+                if ended is None:
+                    race.end("preview", clock + phase_iterations["from_preview"], False)
+                    return
+                alternative["P"], alternative["stats"] = ended
+                race.end("preview", clock + phase_iterations["from_preview"], _converged(ended[1]))
+            beside = _Beside(second)
             phases = phases[1:]
         try:
             stats: dict = {}
+            clock = 0
             for phase, nlp, state in phases:
-                P, stats = run(phase, nlp, state, P)
+                ended = run(phase, nlp, state, P, clock if race is not None else None)
+                if ended is None:                              # beaten by the preview's way
+                    break
+                P, stats = ended
+                clock += phase_iterations[phase]
+            else:
+                if race is not None:
+                    race.end("draft", clock, _converged(stats))
         finally:
+            if race is not None:
+                race.go.set()
             if beside is not None:
-                if beside.is_alive():
+                if beside.is_alive() and (race is None or "draft" not in race.ended):
                     self._cancel.set()                         # this thread failed: stop the preview too
                 beside.join()
+        if beside is not None and beside.failed is not None:
+            raise beside.failed
+        motion_from = "draft" if problems["draft"] is not None and k == 0 else ""
+        if race is not None and race.winner() == "preview":
+            P, stats, motion_from = alternative["P"], alternative["stats"], "preview"
+            states["full"] = states["from_preview"]
         ev = evaluate(bound, spline, P)
         status = str(stats.get("return_status", "unknown"))
-        ev.solver = {"status": status, "start": k, "iterations": phase_iterations,
+        ev.solver = {"status": status, "start": k, "iterations": phase_iterations, "motion_from": motion_from,
                      "linear_solver": str(stats.get("linear_solver", "mumps")),
                      "state": SolverState(states["full"], states.get("coarse")) if "full" in states else None,
-                     "converged": bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"}
+                     "converged": _converged(stats)}
         return ev, sum(phase_iterations.values())
+
+
+def _converged(stats: dict) -> bool:
+    """Whether an IPOPT solve ended at an optimum (or IPOPT's acceptable level)."""
+    return bool(stats.get("success", False)) or str(stats.get("return_status", "")) == "Solved_To_Acceptable_Level"
 
 
 # A warm re-solve with a preview runs its coarse preview in a second thread beside the full grid's draft, where
 # both problems run on the structured linear solver and compiled kernels (one core each; MUMPS would make them
 # take turns, and the VM's kernels use every core already). docs/performance.md has the figures.
 CONCURRENT_PREVIEW = True
+# ... and that thread then races the draft to the motion: once the draft has run RACE_AFTER full-grid iterations
+# (about all that a light task's draft and refinement take), the full grid with a cold solve's barrier from the
+# preview's control points. The heavy tasks' drafts take 190-200 iterations where that takes 60-90 (500 N pull,
+# end +5 cm and load +20 %: 6.7 and 7.6 s -> docs/performance.md). COARSE_SHARE: a coarse iteration's cost in
+# full-grid iterations, the race's clock for the preview that precedes the second way.
+RACE_AFTER = 40
+COARSE_SHARE = 1 / 3
+
+
+class _Race:
+    """Two ways to one motion, decided by iteration counts, not by which thread finishes first, so that the motion
+    does not depend on the machine's load. Each way's clock counts its full-grid iterations; the preview's way
+    starts at RACE_AFTER, or later by its coarse iterations (COARSE_SHARE). The way that converges at the smaller
+    clock wins, the draft's on a tie or where neither converges; a way stops once the other has converged at a
+    clock it has reached (a way that ends without converging ends at infinity)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.ended: dict[str, float] = {}                      # way -> its clock at its end
+        self.go = threading.Event()                            # the draft's way reached RACE_AFTER, or ended
+
+    def beaten(self, way: str, clock: int) -> bool:
+        """Whether `way`, at `clock`, can no longer win."""
+        with self._lock:
+            other = self.ended.get("preview" if way == "draft" else "draft")
+        if other is None:
+            return False
+        return other < clock if way == "draft" else other <= clock
+
+    def end(self, way: str, clock: int, converged: bool) -> None:
+        with self._lock:
+            self.ended[way] = float(clock) if converged else float("inf")
+        self.go.set()
+
+    def winner(self) -> str:
+        draft, preview = self.ended.get("draft", float("inf")), self.ended.get("preview", float("inf"))
+        return "preview" if preview < draft else "draft"
 
 
 class _Beside(threading.Thread):

@@ -129,6 +129,41 @@ def test_a_warm_preview_beside_the_draft_gives_the_sequential_result(kernel_cach
 
 
 @needs_cc
+def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_cache, monkeypatch):
+    """A warm re-solve's second thread, after the coarse preview, races the draft to the motion from the preview's
+    control points (predictor._Race). Three times the load: the preview's way wins. Whichever way is slowed down
+    (a sleep in its progress events), the same way wins with the same motion, to the bit; the winner's clock is
+    the smaller, and the motion meets the task."""
+    monkeypatch.setenv("SANTOS_CACHE_DIR", str(kernel_cache))
+    monkeypatch.setenv("SANTOS_KERNELS", "compiled")
+    monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
+    p = Predictor()
+    cold = p.predict(Task.from_dict(QUICK), assessment=False)
+    heavy = copy.deepcopy(QUICK)
+    heavy["loads"][0]["mass"] *= 3
+    out = {}
+    for slow in (None, ("draft", "full"), ("from_preview",)):
+        def progress(event: dict, slow=slow) -> None:
+            if slow is not None and event["phase"] in slow:
+                time.sleep(0.004)
+        out[slow] = p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False, progress=progress,
+                              preview=lambda r: None)
+    runs = list(out.values())
+    assert all(r.solver["motion_from"] == "preview" for r in runs)
+    for r in runs:
+        its = r.solver["iterations_best_start"]
+        start = max(predictor.RACE_AFTER, int(np.ceil(its["coarse"] * predictor.COARSE_SHARE)))
+        assert start + its["from_preview"] <= its["draft"] + its.get("full", 0)  # the loser: where it was stopped
+        assert r.success and r.solver["warm_start"] == "draft"
+        assert its["from_preview"] == runs[0].solver["iterations_best_start"]["from_preview"]   # the winner's
+        assert np.array_equal(r.q, runs[0].q) and r.total_J == runs[0].total_J
+    # the winner's state (the preview way's end) serves a warm re-solve: the same task again, to the same optimum
+    again = p.predict(Task.from_dict(heavy), warm_start=runs[0], assessment=False)
+    assert again.success and again.solver["warm_start"] == "duals"
+    assert again.total_J == pytest.approx(runs[0].total_J, rel=1e-4)
+
+
+@needs_cc
 def test_a_broken_library_is_dropped_and_the_vm_serves(tmp_path, monkeypatch):
     monkeypatch.setenv("SANTOS_CACHE_DIR", str(tmp_path))
     monkeypatch.setenv("SANTOS_KERNELS", "auto")
