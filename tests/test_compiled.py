@@ -40,6 +40,15 @@ def _spec(bound):
     return Predictor()._spec(bound, len(bound.task.times))
 
 
+def _compiled_cold(kernel_cache, monkeypatch) -> tuple[Predictor, object]:
+    """A Predictor on compiled kernels and the structured linear solver, and its cold solve of QUICK."""
+    monkeypatch.setenv("SANTOS_CACHE_DIR", str(kernel_cache))
+    monkeypatch.setenv("SANTOS_KERNELS", "compiled")
+    monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
+    p = Predictor()
+    return p, p.predict(Task.from_dict(QUICK), assessment=False)
+
+
 @needs_cc
 def test_auto_mode_compiles_in_the_background_while_the_vm_serves(kernel_cache, monkeypatch):
     monkeypatch.setenv("SANTOS_CACHE_DIR", str(kernel_cache))
@@ -103,11 +112,7 @@ def test_a_warm_preview_beside_the_draft_gives_the_sequential_result(kernel_cach
     """With compiled kernels and the structured linear solver a warm re-solve's coarse preview runs in a second
     thread beside the full grid's draft: handed over first all the same, and the same result as one after the
     other, to the bit."""
-    monkeypatch.setenv("SANTOS_CACHE_DIR", str(kernel_cache))
-    monkeypatch.setenv("SANTOS_KERNELS", "compiled")
-    monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
-    p = Predictor()
-    cold = p.predict(Task.from_dict(QUICK), assessment=False)
+    p, cold = _compiled_cold(kernel_cache, monkeypatch)
     moved = copy.deepcopy(QUICK)
     moved["waypoints"][-1]["position"][1] += 0.02
     out = {}
@@ -134,11 +139,7 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
     control points (predictor._Race). Three times the load: the preview's way wins. Whichever way is slowed down
     (a sleep in its progress events), the same way wins with the same motion, to the bit; the winner's clock is
     the smaller, and the motion meets the task."""
-    monkeypatch.setenv("SANTOS_CACHE_DIR", str(kernel_cache))
-    monkeypatch.setenv("SANTOS_KERNELS", "compiled")
-    monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
-    p = Predictor()
-    cold = p.predict(Task.from_dict(QUICK), assessment=False)
+    p, cold = _compiled_cold(kernel_cache, monkeypatch)
     heavy = copy.deepcopy(QUICK)
     heavy["loads"][0]["mass"] *= 3
     out = {}
