@@ -165,6 +165,39 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
 
 
 @needs_cc
+def test_a_race_is_cancelled_whole(kernel_cache, monkeypatch):
+    """Cancelling a re-solve while both ways of its race run stops both: predict() raises PredictionCancelled, no
+    thread is left behind, and the Predictor solves again at once."""
+    p, cold = _compiled_cold(kernel_cache, monkeypatch)
+    heavy = copy.deepcopy(QUICK)
+    heavy["loads"][0]["mass"] *= 3
+    both = threading.Event()
+
+    def progress(event: dict) -> None:
+        if event["phase"] == "from_preview":                   # the second way has started
+            both.set()
+    outcome: list = []
+
+    def solve() -> None:
+        try:
+            p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False, progress=progress,
+                      preview=lambda r: None)
+            outcome.append("finished")
+        except predictor.PredictionCancelled:
+            outcome.append("cancelled")
+    before = threading.active_count()
+    worker = threading.Thread(target=solve)
+    worker.start()
+    assert both.wait(60)
+    p.cancel()
+    worker.join(60)
+    assert not worker.is_alive() and outcome == ["cancelled"]
+    assert threading.active_count() == before
+    again = p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False)
+    assert again.success
+
+
+@needs_cc
 def test_a_broken_library_is_dropped_and_the_vm_serves(tmp_path, monkeypatch):
     monkeypatch.setenv("SANTOS_CACHE_DIR", str(tmp_path))
     monkeypatch.setenv("SANTOS_KERNELS", "auto")
