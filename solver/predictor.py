@@ -358,6 +358,7 @@ class Predictor:
                 race.end("preview", clock + phase_iterations["from_preview"], _converged(ended[1]))
             beside = _Beside(second)
             phases = phases[1:]
+        finished = False                                       # this thread's phases ended without raising
         try:
             stats: dict = {}
             clock = 0
@@ -370,11 +371,12 @@ class Predictor:
             else:
                 if race is not None:
                     race.end("draft", clock, _converged(stats))
+            finished = True
         finally:
             if race is not None:
                 race.go.set()
             if beside is not None:
-                if beside.is_alive() and (race is None or "draft" not in race.ended):
+                if beside.is_alive() and not finished:
                     self._cancel.set()                         # this thread failed: stop the preview too
                 beside.join()
         if beside is not None and beside.failed is not None:
