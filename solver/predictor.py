@@ -235,7 +235,7 @@ class Predictor:
         def hand_over(P: np.ndarray, stats: dict, stage: str) -> bool:
             ev = evaluate(bound, spline, P)
             status = str(stats.get("return_status", "unknown"))
-            converged = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
+            converged = _converged(stats)
             opts = bound.task.options
             result = Result.build(
                 bound=bound, spline=spline, evaluation=ev,
@@ -406,8 +406,8 @@ CONCURRENT_PREVIEW = True
 # ... and that thread then races the draft to the motion: once the draft has run RACE_AFTER full-grid iterations
 # (about all that a light task's draft and refinement take), the full grid with a cold solve's barrier from the
 # preview's control points. The heavy tasks' drafts take 190-200 iterations where that takes 60-90 (500 N pull,
-# end +5 cm and load +20 %: 6.7 and 7.6 s -> docs/performance.md). COARSE_SHARE: a coarse iteration's cost in
-# full-grid iterations, the race's clock for the preview that precedes the second way.
+# end +5 cm and load +20 %: 4.50 and 4.42 s -> 2.30 and 3.51 s, docs/performance.md). COARSE_SHARE: a coarse
+# iteration's cost in full-grid iterations, the race's clock for the preview that precedes the second way.
 RACE_AFTER = 40
 COARSE_SHARE = 1 / 3
 
