@@ -5,7 +5,9 @@ to the VM silently; a bad SANTOS_KERNELS is an input error."""
 from __future__ import annotations
 
 import copy
+import ctypes
 import json
+import platform
 import threading
 import time
 from pathlib import Path
@@ -15,8 +17,8 @@ import pytest
 
 from solver import predictor
 from solver.bind import bind
-from solver.ocp import compiled
-from solver.ocp.kernels import COMPILED, sample_kernels
+from solver.ocp import batched, compiled
+from solver.ocp.kernels import COMPILED, PER_SAMPLE, sample_kernels
 from solver.ocp.nlp import nlp_for
 from solver.params import values
 from solver.predictor import Predictor
@@ -30,6 +32,13 @@ needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler
 @pytest.fixture(scope="module")
 def kernel_cache(tmp_path_factory):
     return tmp_path_factory.mktemp("kernels")
+
+
+def _cpu_flags() -> str:
+    try:
+        return Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return ""
 
 
 def _bound():
@@ -80,6 +89,8 @@ def test_auto_mode_compiles_in_the_background_while_the_vm_serves(kernel_cache, 
 
 @needs_cc
 def test_compiled_kernels_equal_the_vm_bit_for_bit_and_predict_the_same(kernel_cache, monkeypatch, rng):
+    """Each compiled library evaluates batched.LANES samples a call: on the CPU's vector lanes where it has AVX2,
+    else sample by sample in scalar C. Both give each sample's VM numbers bit for bit."""
     monkeypatch.setenv("SANTOS_CACHE_DIR", str(kernel_cache))
     monkeypatch.setenv("SANTOS_KERNELS", "compiled")           # compiles what is missing (nothing, after the above)
     bound = _bound()
@@ -88,16 +99,36 @@ def test_compiled_kernels_equal_the_vm_bit_for_bit_and_predict_the_same(kernel_c
     assert sorted(found) == sorted(COMPILED)
     body = values(bound.model)
     loads = np.asarray(bound.load_parameters, float).reshape(k.node_val.size_in(1))
+    cc = compiled.compiler()
     for name in COMPILED:
-        vm, cc = getattr(k, name), found[name]
-        for _ in range(3):
-            args = [rng.standard_normal(vm.size_in(i)) for i in range(vm.n_in())]
-            args[-1] = body
-            if name != "hand_hess":
-                args[1] = loads
-            a, b = vm(*args), cc(*args)
-            for x, y in zip(a if isinstance(a, (list, tuple)) else [a], b if isinstance(b, (list, tuple)) else [b]):
-                assert np.array_equal(np.array(x), np.array(y)), name
+        vm, lib, per_sample = getattr(k, name), found[name], PER_SAMPLE[name]
+        dll = ctypes.CDLL(str(compiled.library(name, k.recipes[name], cc)))      # the library CasADi loaded
+        paths = (1, 0) if getattr(dll, f"{name}_lanes_available")() else (0,)
+        if platform.machine().lower() in ("x86_64", "amd64") and "avx2" in _cpu_flags():
+            assert paths == (1, 0), name                          # this CPU has the lanes: they are used
+        for _ in range(2):
+            samples = []
+            for _ in range(batched.LANES):
+                args = [rng.standard_normal(vm.size_in(i)) for i in range(vm.n_in())]
+                args[-1] = body
+                if name != "hand_hess":
+                    args[1] = loads
+                samples.append(args)
+            batch = [np.hstack([np.reshape(a[i], vm.size_in(i), order="F") for a in samples]) if per_sample[i]
+                     else samples[0][i] for i in range(vm.n_in())]
+            for lanes in paths:
+                getattr(dll, f"{name}_use_lanes")(lanes)
+                try:
+                    out = lib(*batch)
+                finally:
+                    getattr(dll, f"{name}_use_lanes")(1)
+                out = out if isinstance(out, (list, tuple)) else [out]
+                for lane, args in enumerate(samples):
+                    ref = vm(*args)
+                    for o, r in enumerate(ref if isinstance(ref, (list, tuple)) else [ref]):
+                        w = vm.size2_out(o)
+                        assert np.array_equal(np.array(r), np.array(out[o][:, lane * w:(lane + 1) * w])), \
+                            (name, lanes, lane, o)
 
     with_cc = Predictor().predict(Task.from_dict(QUICK), assessment=False)
     monkeypatch.setenv("SANTOS_KERNELS", "vm")
@@ -235,7 +266,7 @@ def test_kernel_sources_get_names_casadi_accepts(tmp_path):
     fn = sample_kernels(bound.model, bound.structure, "metabolic").hand_hess
     names = set()
     for _ in range(100):
-        src = compiled._source(fn, tmp_path)
+        src = compiled._source(fn, PER_SAMPLE["hand_hess"], tmp_path)
         names.add(src.name)
         assert "__" not in src.stem and not src.stem.endswith("_") and src.read_text().strip()
         src.unlink()

@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Kernels as compiled C, cached on disk and loaded with casadi.external: the same numbers as the CasADi VM
-(bit for bit, tests/test_compiled.py), at 2-4x the speed of the Hessian and Jacobian kernels.
+(bit for bit, tests/test_compiled.py), at 2-4x the speed of the Hessian and Jacobian kernels, and again 2-2.7x
+where the CPU has AVX2 (batched.py: a library evaluates batched.LANES samples per call).
 
 A kernel's library lives in the user cache folder (cache_dir()), named by a sha256 of what it is derived from
-(its base function, serialized), of the derivation code (kernels.py), CasADi's version, the compiler's identity,
+(its base function, serialized), of the derivation code (kernels.py, batched.py), CasADi's version, the compiler's identity,
 the flags and the platform: any change gives a new file, never a stale one. The mode is SANTOS_KERNELS:
     auto      (default) use a cached library; where none is cached and a C compiler exists, compile it in a
               detached background process (niced, one kernel after another) while the VM serves this solve;
@@ -29,14 +30,18 @@ from pathlib import Path
 
 import casadi as ca
 
+from . import batched
+
 __all__ = ["kernels", "available", "cache_dir", "compiler", "mode", "library", "compile_now", "compile_source", "FLAGS",
            "MODES"]
 
-FLAGS = ("-O1", "-shared", "-fPIC")
+# -ffp-contract=off: no fused multiply-adds, whatever the compiler's default, so that the C rounds as the VM does
+FLAGS = ("-O1", "-ffp-contract=off", "-shared", "-fPIC")
 MODES = ("auto", "compiled", "vm")
 STALE_LOCK_S = 900.0           # a compile lock older than this was left by a compile that died
 _JOB = Path(__file__).with_name("cc_job.py")
-_DERIVATION = hashlib.sha256(Path(__file__).with_name("kernels.py").read_bytes()).hexdigest()
+_DERIVATION = hashlib.sha256(b"".join(Path(__file__).with_name(f).read_bytes()
+                                      for f in ("kernels.py", "batched.py"))).hexdigest()
 _loaded: dict[Path, ca.Function] = {}
 _lock = threading.Lock()
 
@@ -112,20 +117,24 @@ def _load(path: Path, name: str) -> ca.Function:
         return _loaded[path]
 
 
-def kernels(wanted: dict[str, tuple[str, Callable[[], ca.Function]]]) -> dict[str, ca.Function]:
-    """The kernels of `wanted` ({name: (recipe, build)}) whose compiled C is cached, loaded. In "auto" mode a
-    missing one is compiled in the background for a later build; in "compiled" mode, all missing now, in
-    parallel. A library that will not load is dropped (the VM serves)."""
+Wanted = dict[str, tuple[str, Callable[[], ca.Function], tuple[bool, ...]]]
+
+
+def kernels(wanted: Wanted) -> dict[str, ca.Function]:
+    """The kernels of `wanted` ({name: (recipe, build, per-sample inputs)}) whose compiled C is cached, loaded:
+    each evaluates batched.LANES samples per call (ocp/batched.py). In "auto" mode a missing one is compiled in
+    the background for a later build; in "compiled" mode, all missing now, in parallel. A library that will not
+    load is dropped (the VM serves)."""
     m = mode()
     if m == "vm" or (cc := compiler()) is None:
         return {}
-    paths = {name: library(name, recipe, cc) for name, (recipe, _) in wanted.items()}
+    paths = {name: library(name, recipe, cc) for name, (recipe, _, _) in wanted.items()}
     missing = [name for name, path in paths.items() if not path.is_file()]
     if missing and m == "compiled":
-        compile_now([(wanted[name][1](), paths[name]) for name in missing], cc)
+        compile_now([(wanted[name][1](), wanted[name][2], paths[name]) for name in missing], cc)
     elif missing:
         for name in missing:
-            _compile_in_background(wanted[name][1], paths[name], cc)
+            _compile_in_background(wanted[name][1], wanted[name][2], paths[name], cc)
     found = {}
     for name, path in paths.items():
         if path.is_file():
@@ -136,10 +145,10 @@ def kernels(wanted: dict[str, tuple[str, Callable[[], ca.Function]]]) -> dict[st
     return found
 
 
-def _source(fn: ca.Function, folder: Path) -> Path:
-    """fn's C source in a new file of `folder`, named as CasADi accepts (Function::check_name: letters and
-    digits after the kernel's name and one underscore; mkstemp's random part may hold underscores, and a double
-    or trailing one fails CasADi's check)."""
+def _source(fn: ca.Function, per_sample: tuple[bool, ...], folder: Path) -> Path:
+    """The batched library's C source of fn (batched.source) in a new file of `folder`, named like the kernel's
+    function names (letters and digits after the kernel's name and one underscore: CasADi's Function::check_name
+    refused a double or trailing one when the file's name was the code's)."""
     while True:
         src = str(folder / f"{fn.name()}_{uuid.uuid4().hex}.c")
         try:
@@ -148,24 +157,23 @@ def _source(fn: ca.Function, folder: Path) -> Path:
         except FileExistsError:
             continue
     try:
-        gen = ca.CodeGenerator(Path(src).name, {"with_header": False})
-        gen.add(fn)
-        Path(src).write_text(gen.dump(), encoding="utf-8")
+        Path(src).write_text(batched.source(fn, per_sample), encoding="utf-8")
     except BaseException:
         Path(src).unlink(missing_ok=True)
         raise
     return Path(src)
 
 
-def compile_now(jobs: list[tuple[ca.Function, Path]], cc: tuple[str, str] | None = None) -> None:
-    """Compile each (function, library path) now, in parallel, and wait; raises RuntimeError on a failure."""
+def compile_now(jobs: list[tuple[ca.Function, tuple[bool, ...], Path]], cc: tuple[str, str] | None = None) -> None:
+    """Compile each (function, its per-sample inputs, library path) now, in parallel, and wait; raises
+    RuntimeError on a failure."""
     cc = cc or compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (set CC, or install cc, gcc or clang)")
     procs = []
-    for fn, path in jobs:
+    for fn, per_sample, path in jobs:
         path.parent.mkdir(parents=True, exist_ok=True)
-        src = _source(fn, path.parent)
+        src = _source(fn, per_sample, path.parent)
         procs.append((subprocess.Popen([sys.executable, "-I", str(_JOB), cc[0], str(src), str(path), *FLAGS],
                                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE), path))
     failed = []
@@ -194,7 +202,8 @@ def compile_source(text: str, path: Path, flags: tuple[str, ...], cc: tuple[str,
         raise RuntimeError(f"compiling {path.name} failed: {err[-400:] or f'exit code {run.returncode}'}")
 
 
-def _compile_in_background(build: Callable[[], ca.Function], path: Path, cc: tuple[str, str]) -> None:
+def _compile_in_background(build: Callable[[], ca.Function], per_sample: tuple[bool, ...], path: Path,
+                           cc: tuple[str, str]) -> None:
     """Start a detached, niced compile of build() into `path` unless one is under way (its lock file)."""
     lock = path.with_suffix(".lock")
     try:
@@ -206,7 +215,7 @@ def _compile_in_background(build: Callable[[], ca.Function], path: Path, cc: tup
         return                                 # under way elsewhere, or the cache is not writable: the VM serves
     os.close(fd)
     try:
-        src = _source(build(), path.parent)
+        src = _source(build(), per_sample, path.parent)
         kwargs: dict = ({"creationflags": subprocess.DETACHED_PROCESS | subprocess.CREATE_NEW_PROCESS_GROUP}
                         if sys.platform == "win32" else {"start_new_session": True})
         subprocess.Popen([sys.executable, "-I", str(_JOB), "--nice", "--lock", str(lock),

@@ -10,6 +10,7 @@ cache (compiled.py), the NLP loads that instead and never differentiates here.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import cached_property
 
 import casadi as ca
@@ -19,13 +20,16 @@ from ..dynamics import LOAD_PARAMS, inverse_dynamics_sx
 from ..kinematics import frames_sx
 from ..model import Model
 from ..params import layout, symbolic
-from . import compiled
+from . import batched, compiled
 
-__all__ = ["SampleKernels", "sample_kernels", "COMPILED"]
+__all__ = ["SampleKernels", "sample_kernels", "COMPILED", "PER_SAMPLE"]
 
 # the kernels worth compiling: those of the Hessian and the Jacobian (CasADi never differentiates them; the
 # kernels inside g and f stay in the VM, since an external function carries no derivatives)
 COMPILED = ("node_jac", "node_hess", "hand_hess")
+# which of each compiled kernel's inputs differ from sample to sample (the loads and the body are shared)
+PER_SAMPLE = {"node_jac": (True, False, False), "node_hess": (True, False, True, True, False),
+              "hand_hess": (True, True, True, False)}
 
 
 def sample_kernels(model: Model, structure: tuple[tuple[int, str], ...], objective: str) -> SampleKernels:
@@ -97,10 +101,30 @@ class SampleKernels:
 
     def compiled(self) -> dict[str, ca.Function]:
         """The kernels of COMPILED whose compiled C is in the disk cache (in compiled.py's "compiled" mode,
-        compiled now; in "auto" mode, those missing are compiled in the background for a later build)."""
-        return compiled.kernels({name: (self.recipes[name], lambda name=name: getattr(self, name))
+        compiled now; in "auto" mode, those missing are compiled in the background for a later build), each
+        over batched.LANES samples per call."""
+        return compiled.kernels({name: (self.recipes[name], lambda name=name: getattr(self, name), PER_SAMPLE[name])
                                  for name in COMPILED})
 
-    def fast(self, name: str, found: dict[str, ca.Function]) -> ca.Function:
-        """Kernel `name`: from `found` (compiled()) where it is there, else the VM's. Same numbers either way."""
-        return found.get(name) or getattr(self, name)
+    def over(self, name: str, found: dict[str, ca.Function], n: int, parallel: tuple = ()
+             ) -> Callable[..., list[ca.MX]]:
+        """Kernel `name` mapped over `n` samples: called with the per-sample inputs side by side (n columns) and
+        the shared ones once, it gives each output for the n samples side by side. From `found` (compiled(),
+        LANES samples a call, the last call padded with copies of the last sample, whose outputs are dropped)
+        where it is there, else the VM's per-sample kernel mapped with `parallel` (map's options). The same
+        numbers either way."""
+        def outputs(result: ca.MX | list[ca.MX] | tuple[ca.MX, ...]) -> list[ca.MX]:
+            return list(result) if isinstance(result, (list, tuple)) else [result]
+        if name not in found:
+            vm = getattr(self, name).map(n, *parallel)
+            return lambda *args: outputs(vm(*args))
+        lib, per_sample = found[name], PER_SAMPLE[name]
+        calls = -(-n // batched.LANES)
+        pad = calls * batched.LANES - n
+        widths = [lib.size2_out(o) // batched.LANES for o in range(lib.n_out())]
+
+        def mapped(*args: ca.MX) -> list[ca.MX]:
+            padded = [ca.horzcat(a, ca.repmat(a[:, -1], 1, pad)) if pad and each else a
+                      for a, each in zip(args, per_sample)]
+            return [out[:, :width * n] if pad else out for out, width in zip(outputs(lib.map(calls)(*padded)), widths)]
+        return mapped

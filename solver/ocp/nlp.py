@@ -244,8 +244,7 @@ class NLP:
         q_targets = ca.reshape(target_q_map @ X, n, nt)
         dist = k.hand_jac.map(nt, *par_t)(q_targets, targets, body)[0] if nt else ca.MX(1, 0)
         g = ca.vertcat(ca.vec(k.node_val.map(N, *par)(w, loads, body)), dist.T, q_map @ X, rest_map @ X)
-        node_jac, node_hess, hand_hess = (k.fast(name, self._found) for name in ("node_jac", "node_hess", "hand_hess"))
-        rows, rows_jac = node_jac.map(N, *par_c["node_jac"])(w, loads, body)
+        rows, rows_jac = k.over("node_jac", self._found, N, par_c["node_jac"])(w, loads, body)
         dist_j, dist_grad = k.hand_jac.map(nt, *par_t)(q_targets, targets, body) if nt else (ca.MX(1, 0), ca.MX(1, 0))
         g_with_jac = ca.vertcat(ca.vec(rows), dist_j.T, q_map @ X, rest_map @ X)
         jac = ca.vertcat(_blockdiag(rows_jac, nw) @ sample_map,
@@ -261,11 +260,12 @@ class NLP:
             grad = sample_map.T @ ca.vec(effort_grad @ ca.diag(ca.DM(self.weights)))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
         mu = ca.reshape(lam_g[:m * N], m, N)
-        sample_hessians = node_hess.map(N, *par_c["node_hess"])(w, loads, mu, lam_f * ca.DM(self.weights).T, body)
+        sample_hessians = k.over("node_hess", self._found, N, par_c["node_hess"])(
+            w, loads, mu, lam_f * ca.DM(self.weights).T, body)[0]
         H = sample_map.T @ _blockdiag(sample_hessians, nw) @ sample_map
         if nt:
-            target_hessians = hand_hess.map(nt, *(par_c["hand_hess"] if par_t else ()))(
-                q_targets, targets, lam_g[m * N:m * N + nt].T, body)
+            target_hessians = k.over("hand_hess", self._found, nt, par_c["hand_hess"] if par_t else ())(
+                q_targets, targets, lam_g[m * N:m * N + nt].T, body)[0]
             H = H + target_q_map.T @ _blockdiag(target_hessians, n) @ target_q_map
         self._X, self._p, self._f, self._g = X, p, f, g
         self.g_fun = ca.Function("g", [X, p], [g])
