@@ -271,3 +271,41 @@ def test_kernel_sources_get_names_casadi_accepts(tmp_path):
         assert "__" not in src.stem and not src.stem.endswith("_") and src.read_text().strip()
         src.unlink()
     assert len(names) == 100
+
+
+@needs_cc
+def test_a_batched_library_gives_each_samples_numbers_and_falls_back_to_scalar_c(tmp_path):
+    """batched.source: a small kernel with the operations the lanes know (sin, cos, sqrt, arithmetic, a shared
+    input) evaluates four samples a call on the lanes and on the scalar path, each bit for bit the VM's; one with a
+    selection the lanes do not know is written as scalar C alone, and gives the same numbers too."""
+    import casadi as ca
+
+    x, y, shared = ca.SX.sym("x", 3), ca.SX.sym("y", 2), ca.SX.sym("s", 2)
+    known = ca.Function("known", [x, y, shared],
+                        [ca.vertcat(ca.sin(x[0]) * y[1] - shared[0] / ca.cos(x[1]), ca.sqrt(x[2] ** 2 + 1.5) + 2.0),
+                         ca.jacobian(ca.sin(x[0] * shared[1]) * ca.cos(y[0]), x)])
+    selecting = ca.Function("selecting", [x, y, shared], [ca.if_else(x[0] > y[0], x[1], shared[1]) * x[2]])
+    cc = compiled.compiler()
+    rng = np.random.default_rng(3)
+    for fn, lanes_written in ((known, True), (selecting, False)):
+        text = batched.source(fn, (True, True, False))
+        assert ("#define SANTOS_HAVE_LANES 1" in text) is lanes_written
+        lib_path = tmp_path / f"{fn.name()}.so"
+        compiled.compile_source(text, lib_path, compiled.FLAGS, cc)
+        lib = ca.external(fn.name(), str(lib_path))
+        dll = ctypes.CDLL(str(lib_path))
+        has_lanes = bool(getattr(dll, f"{fn.name()}_lanes_available")())
+        assert has_lanes == (lanes_written and platform.machine().lower() in ("x86_64", "amd64")
+                             and "avx2" in _cpu_flags())
+        samples = [[rng.standard_normal(3), rng.standard_normal(2)] for _ in range(batched.LANES)]
+        s = rng.standard_normal(2)
+        for use in (1, 0):
+            getattr(dll, f"{fn.name()}_use_lanes")(use)
+            out = lib(np.column_stack([a for a, _ in samples]), np.column_stack([b for _, b in samples]), s)
+            out = out if isinstance(out, (list, tuple)) else [out]
+            for lane, (a, b) in enumerate(samples):
+                ref = fn(a, b, s)
+                for o, r in enumerate(ref if isinstance(ref, (list, tuple)) else [ref]):
+                    w = fn.size2_out(o)
+                    assert np.array_equal(np.array(r), np.array(out[o][:, lane * w:(lane + 1) * w])), (fn.name(), use)
+        getattr(dll, f"{fn.name()}_use_lanes")(1)

@@ -73,6 +73,10 @@ def _vector_body(code: str, n_in: int, strides_in: list[int], strides_out: list[
         if m:
             out.append(f"  {m.group(1)}=santos_{m.group(2)}({m.group(3)});")
             continue
+        m = re.fullmatch(r"(a\d+)=casadi_sq\((a\d+)\);", s)          # CasADi's x*x
+        if m:
+            out.append(f"  {m.group(1)}=({m.group(2)}*{m.group(2)});")
+            continue
         # arithmetic on the lanes: a=(a op a), a=(-a), a=(c op a); no calls, comparisons or selections
         if re.fullmatch(r"a\d+=\((?:-?a\d+|[-+]?[\d.]+(?:e[-+]?\d+)?)(?:[-+*/](?:a\d+|[\d.]+(?:e[-+]?\d+)?))?\);", s):
             out.append("  " + s)
