@@ -275,19 +275,21 @@ def test_kernel_sources_get_names_casadi_accepts(tmp_path):
 
 @needs_cc
 def test_a_batched_library_gives_each_samples_numbers_and_falls_back_to_scalar_c(tmp_path):
-    """batched.source: a small kernel with the operations the lanes know (sin, cos, sqrt, arithmetic, a shared
-    input) evaluates four samples a call on the lanes and on the scalar path, each bit for bit the VM's; one with a
-    selection the lanes do not know is written as scalar C alone, and gives the same numbers too."""
+    """batched.source: a small kernel with the operations the lanes know (sin, cos, sqrt, arithmetic, a
+    comparison and a selection, a shared input) evaluates four samples a call on the lanes and on the scalar path,
+    each bit for bit the VM's; one with an operation the lanes do not know (fmin) is written as scalar C alone,
+    and gives the same numbers too."""
     import casadi as ca
 
     x, y, shared = ca.SX.sym("x", 3), ca.SX.sym("y", 2), ca.SX.sym("s", 2)
     known = ca.Function("known", [x, y, shared],
                         [ca.vertcat(ca.sin(x[0]) * y[1] - shared[0] / ca.cos(x[1]), ca.sqrt(x[2] ** 2 + 1.5) + 2.0),
-                         ca.jacobian(ca.sin(x[0] * shared[1]) * ca.cos(y[0]), x)])
-    selecting = ca.Function("selecting", [x, y, shared], [ca.if_else(x[0] > y[0], x[1], shared[1]) * x[2]])
+                         ca.jacobian(ca.sin(x[0] * shared[1]) * ca.cos(y[0]), x),
+                         ca.if_else(x[0] >= y[0], x[1], shared[1]) * x[2] + ca.if_else(x[2] < 0.1, 2.0, x[0])])
+    other = ca.Function("other", [x, y, shared], [ca.fmin(x[0], y[0]) * x[2]])
     cc = compiled.compiler()
     rng = np.random.default_rng(3)
-    for fn, lanes_written in ((known, True), (selecting, False)):
+    for fn, lanes_written in ((known, True), (other, False)):
         text = batched.source(fn, (True, True, False))
         assert ("#define SANTOS_HAVE_LANES 1" in text) is lanes_written
         lib_path = tmp_path / f"{fn.name()}.so"

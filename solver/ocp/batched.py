@@ -5,6 +5,8 @@ CasADi writes a kernel as straight-line C over one sample's scalars (about 200 0
 This module takes that C and writes, beside it, the same statements over vectors of LANES doubles (GCC's and
 clang's vector extensions), one lane per sample, compiled for AVX2 (`target("avx2")`) and chosen at run time where
 the CPU has it; elsewhere, and on compilers or CPUs without it, the library runs the scalar C sample by sample.
+The lanes know CasADi's arithmetic, its math calls (sin, cos, sqrt...), comparisons and selections (if_else, lane
+by lane); a kernel with any other statement gets the scalar C alone.
 Either way each lane performs the scalar code's operations in the same order with the same rounding (no fused
 multiply-adds: FLAGS -ffp-contract=off; the same libm calls for sin and cos), so the numbers are the scalar
 kernel's bit for bit (tests/test_compiled.py checks both paths against the VM). The Hessian kernel runs 2.7x
@@ -24,6 +26,8 @@ __all__ = ["LANES", "source", "batched_shape"]
 
 LANES = 4
 _MATH = ("sin", "cos", "tan", "sqrt", "fabs", "exp", "log")
+_COMPARE = {"<=": "le", "<": "lt", ">=": "ge", ">": "gt", "==": "eq", "!=": "ne"}
+_OPERAND = r"a\d+|[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
 
 
 def batched_shape(sp: ca.Sparsity, per_sample: bool) -> ca.Sparsity:
@@ -72,6 +76,19 @@ def _vector_body(code: str, n_in: int, strides_in: list[int], strides_out: list[
         m = re.fullmatch(r"(a\d+)=(" + "|".join(_MATH) + r")\((a\d+)\);", s)
         if m:
             out.append(f"  {m.group(1)}=santos_{m.group(2)}({m.group(3)});")
+            continue
+        m = re.fullmatch(r"(a\d+)=\((a\d+)(<=|<|>=|>|==|!=)(a\d+)\);", s)       # 1 or 0, as in C
+        if m:
+            out.append(f"  {m.group(1)}=santos_{_COMPARE[m.group(3)]}({m.group(2)}, {m.group(4)});")
+            continue
+        m = re.fullmatch(r"(a\d+)=\(!(a\d+)\);", s)
+        if m:
+            out.append(f"  {m.group(1)}=santos_not({m.group(2)});")
+            continue
+        m = re.fullmatch(rf"(a\d+)=\((a\d+)\?({_OPERAND}):({_OPERAND})\);", s)         # if_else, lane by lane
+        if m:
+            picks = ", ".join(x if x.startswith("a") else f"santos_zero+({x})" for x in m.group(3, 4))
+            out.append(f"  {m.group(1)}=santos_select({m.group(2)}, {picks});")
             continue
         m = re.fullmatch(r"(a\d+)=casadi_sq\((a\d+)\);", s)          # CasADi's x*x
         if m:
@@ -135,7 +152,13 @@ typedef double santos_v __attribute__((vector_size(8 * SANTOS_LANES)));
 static const santos_v santos_zero = {0};
 """ + "".join(f"""SANTOS_VECTOR static inline santos_v santos_{f}(santos_v x) {{
   santos_v r; for (int k = 0; k < SANTOS_LANES; ++k) r[k] = {f}(x[k]); return r; }}
-""" for f in _MATH)
+""" for f in _MATH) + "".join(f"""SANTOS_VECTOR static inline santos_v santos_{name}(santos_v x, santos_v y) {{
+  santos_v r; for (int k = 0; k < SANTOS_LANES; ++k) r[k] = x[k] {op} y[k]; return r; }}
+""" for op, name in _COMPARE.items()) + """SANTOS_VECTOR static inline santos_v santos_not(santos_v x) {
+  santos_v r; for (int k = 0; k < SANTOS_LANES; ++k) r[k] = !x[k]; return r; }
+SANTOS_VECTOR static inline santos_v santos_select(santos_v c, santos_v x, santos_v y) {
+  santos_v r; for (int k = 0; k < SANTOS_LANES; ++k) r[k] = c[k] ? x[k] : y[k]; return r; }
+"""
 
 _ENTRY = """
 static int santos_use_lanes = 1;      /* 0: the scalar C sample by sample (tests check both) */
