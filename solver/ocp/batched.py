@@ -9,7 +9,7 @@ The lanes know CasADi's arithmetic, its math calls (sin, cos, sqrt...), comparis
 by lane); a kernel with any other statement gets the scalar C alone.
 Either way each lane performs the scalar code's operations in the same order with the same rounding (no fused
 multiply-adds: FLAGS -ffp-contract=off; the same libm calls for sin and cos), so the numbers are the scalar
-kernel's bit for bit (tests/test_compiled.py checks both paths against the VM). The Hessian kernel runs 2.7x
+kernel's bit for bit (tests/test_compiled.py checks both paths against the VM). The Hessian kernel runs 2.5x
 faster on this machine's AVX2 (docs/performance.md).
 
 The library exports `name`, taking LANES samples: inputs marked per-sample hold LANES columns (sample k's values
@@ -100,8 +100,8 @@ def _vector_body(code: str, n_in: int, strides_in: list[int], strides_out: list[
             continue
         if s == "return 0;":
             # the upper halves of the AVX registers cleared before the SSE code that follows (IPOPT, the VM, the
-            # linear solver): left dirty, every later SSE instruction waits on them (the whole solve ran 20 %
-            # slower with kernels twice as fast)
+            # linear solver): left dirty, every later SSE instruction waits on them (whole solves took 1.1-1.4x
+            # as long with kernels twice as fast; GCC emits no vzeroupper for a target("avx2") function at -O1)
             out.append("  __builtin_ia32_vzeroupper();\n  return 0;")
             continue
         raise ValueError(f"a statement the lanes do not handle: {s[:80]}")
