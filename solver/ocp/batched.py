@@ -19,6 +19,7 @@ of the per-sample pattern side by side. ocp/kernels.py maps it over the grid (pa
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 
 import casadi as ca
 
@@ -27,7 +28,8 @@ __all__ = ["LANES", "source", "batched_shape"]
 LANES = 4
 _MATH = ("sin", "cos", "tan", "sqrt", "fabs", "exp", "log")
 _COMPARE = {"<=": "le", "<": "lt", ">=": "ge", ">": "gt", "==": "eq", "!=": "ne"}
-_OPERAND = r"a\d+|[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
+_OPERAND = rf"a\d+|{_NUMBER}"
 
 
 def batched_shape(sp: ca.Sparsity, per_sample: bool) -> ca.Sparsity:
@@ -45,6 +47,40 @@ def _vector_body(code: str, n_in: int, strides_in: list[int], strides_out: list[
     """The statements of CasADi's casadi_f0 (the one SX function of `code`) over vectors of LANES lanes: lane k
     reads input i at offset k * strides_in[i] (0: shared) and writes output o at k * strides_out[o]. Raises
     ValueError on a statement this rewriting does not know (the library then keeps the scalar C alone)."""
+    def load(m: re.Match) -> str:
+        i, j = int(m.group(2)), int(m.group(3))
+        if i >= n_in:
+            raise ValueError(f"input {i} of {n_in}")
+        return f"{m.group(1)}=(santos_v){{{', '.join(f'arg[{i}][{j + k * strides_in[i]}]' for k in range(LANES))}}};"
+
+    def store(m: re.Match) -> str:
+        o, j, a = int(m.group(1)), int(m.group(2)), m.group(3)
+        return f"if (res[{o}]!=0) {{ {' '.join(f'res[{o}][{j + k * strides_out[o]}]={a}[{k}];' for k in range(LANES))} }}"
+
+    def lane(x: str) -> str:                     # an operand as a vector: a variable, or a constant broadcast
+        return x if x.startswith("a") else f"santos_zero+({x})"
+
+    # (statement, its lanes' version), in CasADi's code generator's forms
+    rules: list[tuple[str, Callable[[re.Match], str]]] = [
+        (r"casadi_real (a.*)", lambda m: f"santos_v {m.group(1)}"),
+        (r"(a\d+)=arg\[(\d+)\]\? arg\[\d+\]\[(\d+)\] : 0;", load),
+        (r"if \(res\[(\d+)\]!=0\) res\[\d+\]\[(\d+)\]=(a\d+);", store),
+        (rf"(a\d+)=({_NUMBER});", lambda m: f"{m.group(1)}={lane(m.group(2))};"),
+        (r"(a\d+)=(" + "|".join(_MATH) + r")\((a\d+)\);", lambda m: f"{m.group(1)}=santos_{m.group(2)}({m.group(3)});"),
+        (r"(a\d+)=\((a\d+)(<=|<|>=|>|==|!=)(a\d+)\);",                 # 1 or 0, as in C
+         lambda m: f"{m.group(1)}=santos_{_COMPARE[m.group(3)]}({m.group(2)}, {m.group(4)});"),
+        (r"(a\d+)=\(!(a\d+)\);", lambda m: f"{m.group(1)}=santos_not({m.group(2)});"),
+        (rf"(a\d+)=\((a\d+)\?({_OPERAND}):({_OPERAND})\);",               # if_else, lane by lane
+         lambda m: f"{m.group(1)}=santos_select({m.group(2)}, {lane(m.group(3))}, {lane(m.group(4))});"),
+        (r"(a\d+)=casadi_sq\((a\d+)\);", lambda m: f"{m.group(1)}=({m.group(2)}*{m.group(2)});"),   # x*x
+        # arithmetic: a=(a op a), a=(-a), a=(c op a), a=(a op c): vector-vector or vector-scalar, as it stands
+        (rf"a\d+=\((?:-?a\d+|{_NUMBER})(?:[-+*/](?:a\d+|{_NUMBER}))?\);", lambda m: m.group(0)),
+        # the upper halves of the AVX registers cleared before the SSE code that follows (IPOPT, the VM, the
+        # linear solver): left dirty, every later SSE instruction waits on them (whole solves took 1.1-1.4x as
+        # long with kernels twice as fast; GCC emits no vzeroupper for a target("avx2") function at -O1)
+        (r"return 0;", lambda m: "__builtin_ia32_vzeroupper();\n  return 0;"),
+    ]
+    compiled_rules = [(re.compile(pattern), rewrite) for pattern, rewrite in rules]
     start = code.index("static int casadi_f0(")
     body = code[code.index("{", start) + 1:code.index("\n}\n", start)]
     out = []
@@ -52,59 +88,12 @@ def _vector_body(code: str, n_in: int, strides_in: list[int], strides_out: list[
         s = line.strip()
         if not s:
             continue
-        if s.startswith("casadi_real a"):
-            out.append("  santos_v " + s[len("casadi_real "):])
-            continue
-        m = re.fullmatch(r"(a\d+)=arg\[(\d+)\]\? arg\[\d+\]\[(\d+)\] : 0;", s)
-        if m:
-            i, j = int(m.group(2)), int(m.group(3))
-            if i >= n_in:
-                raise ValueError(f"input {i} of {n_in}")
-            lanes = ", ".join(f"arg[{i}][{j + k * strides_in[i]}]" for k in range(LANES))
-            out.append(f"  {m.group(1)}=(santos_v){{{lanes}}};")
-            continue
-        m = re.fullmatch(r"if \(res\[(\d+)\]!=0\) res\[\d+\]\[(\d+)\]=(a\d+);", s)
-        if m:
-            o, j, a = int(m.group(1)), int(m.group(2)), m.group(3)
-            stores = " ".join(f"res[{o}][{j + k * strides_out[o]}]={a}[{k}];" for k in range(LANES))
-            out.append(f"  if (res[{o}]!=0) {{ {stores} }}")
-            continue
-        m = re.fullmatch(r"(a\d+)=([-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?);", s)
-        if m:
-            out.append(f"  {m.group(1)}=santos_zero+({m.group(2)});")
-            continue
-        m = re.fullmatch(r"(a\d+)=(" + "|".join(_MATH) + r")\((a\d+)\);", s)
-        if m:
-            out.append(f"  {m.group(1)}=santos_{m.group(2)}({m.group(3)});")
-            continue
-        m = re.fullmatch(r"(a\d+)=\((a\d+)(<=|<|>=|>|==|!=)(a\d+)\);", s)       # 1 or 0, as in C
-        if m:
-            out.append(f"  {m.group(1)}=santos_{_COMPARE[m.group(3)]}({m.group(2)}, {m.group(4)});")
-            continue
-        m = re.fullmatch(r"(a\d+)=\(!(a\d+)\);", s)
-        if m:
-            out.append(f"  {m.group(1)}=santos_not({m.group(2)});")
-            continue
-        m = re.fullmatch(rf"(a\d+)=\((a\d+)\?({_OPERAND}):({_OPERAND})\);", s)         # if_else, lane by lane
-        if m:
-            picks = ", ".join(x if x.startswith("a") else f"santos_zero+({x})" for x in m.group(3, 4))
-            out.append(f"  {m.group(1)}=santos_select({m.group(2)}, {picks});")
-            continue
-        m = re.fullmatch(r"(a\d+)=casadi_sq\((a\d+)\);", s)          # CasADi's x*x
-        if m:
-            out.append(f"  {m.group(1)}=({m.group(2)}*{m.group(2)});")
-            continue
-        # arithmetic on the lanes: a=(a op a), a=(-a), a=(c op a); no calls, comparisons or selections
-        if re.fullmatch(r"a\d+=\((?:-?a\d+|[-+]?[\d.]+(?:e[-+]?\d+)?)(?:[-+*/](?:a\d+|[\d.]+(?:e[-+]?\d+)?))?\);", s):
-            out.append("  " + s)
-            continue
-        if s == "return 0;":
-            # the upper halves of the AVX registers cleared before the SSE code that follows (IPOPT, the VM, the
-            # linear solver): left dirty, every later SSE instruction waits on them (whole solves took 1.1-1.4x
-            # as long with kernels twice as fast; GCC emits no vzeroupper for a target("avx2") function at -O1)
-            out.append("  __builtin_ia32_vzeroupper();\n  return 0;")
-            continue
-        raise ValueError(f"a statement the lanes do not handle: {s[:80]}")
+        for pattern, rewrite in compiled_rules:
+            if (m := pattern.fullmatch(s)) is not None:
+                out.append("  " + rewrite(m))
+                break
+        else:
+            raise ValueError(f"a statement the lanes do not handle: {s[:80]}")
     return "\n".join(out)
 
 
