@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 import casadi as ca
 
-__all__ = ["LANES", "source", "batched_shape"]
+__all__ = ["LANES", "source"]
 
 LANES = 4
 _MATH = ("sin", "cos", "tan", "sqrt", "fabs", "exp", "log")
@@ -32,7 +32,7 @@ _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
 _OPERAND = rf"a\d+|{_NUMBER}"
 
 
-def batched_shape(sp: ca.Sparsity, per_sample: bool) -> ca.Sparsity:
+def _batched_shape(sp: ca.Sparsity, per_sample: bool) -> ca.Sparsity:
     """The batched function's sparsity for a per-sample pattern `sp`: LANES copies side by side, or `sp` itself
     for an input shared by all samples."""
     return ca.horzcat(*[sp] * LANES) if per_sample else sp
@@ -112,8 +112,8 @@ def source(fn: ca.Function, per_sample: tuple[bool, ...]) -> str:
         vector = _vector_body(code, n_in, strides_in, strides_out)
     except ValueError:
         vector = None
-    sp_in = [_sparsity_array(batched_shape(fn.sparsity_in(i), per_sample[i])) for i in range(n_in)]
-    sp_out = [_sparsity_array(batched_shape(fn.sparsity_out(o), True)) for o in range(n_out)]
+    sp_in = [_sparsity_array(_batched_shape(fn.sparsity_in(i), per_sample[i])) for i in range(n_in)]
+    sp_out = [_sparsity_array(_batched_shape(fn.sparsity_out(o), True)) for o in range(n_out)]
 
     def table(label: str, arrays: list[list[int]]) -> str:
         rows = [f"static const casadi_int {label}{k}[{len(a)}] = {{{', '.join(map(str, a))}}};"

@@ -112,7 +112,8 @@ class SampleKernels:
         the shared ones once, it gives each output for the n samples side by side. From `found` (compiled(),
         LANES samples a call, the last call padded with copies of the last sample, whose outputs are dropped)
         where it is there, else the VM's per-sample kernel mapped with `parallel` (map's options). The same
-        numbers either way."""
+        numbers either way. A compiled kernel runs serially: on two threads whole solves took as long, and the
+        second core stays free for a re-solve's preview and race (docs/performance.md)."""
         def outputs(result: ca.MX | list[ca.MX] | tuple[ca.MX, ...]) -> list[ca.MX]:
             return list(result) if isinstance(result, (list, tuple)) else [result]
         if name not in found:

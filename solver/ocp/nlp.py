@@ -35,7 +35,7 @@ from ..energy import heat_coefficients, trapezoid_weights
 from ..model import Model
 from ..params import layout, values
 from . import linsol
-from .kernels import COMPILED, sample_kernels
+from .kernels import sample_kernels
 from .spec import ProblemSpec
 
 __all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS", "WARM_MU"]
@@ -224,11 +224,8 @@ class NLP:
     def _functions(self) -> None:
         """The NLP in MX: g, f and their exact derivatives from the mapped kernels."""
         k, n, N, nt, nw, m = self.kernels, self.n, self.N, self.nt, self.nw, self.m
-        par = ("thread", THREADS) if THREADS > 1 else ()       # per-sample kernels run on all cores
-        # ... those in CasADi's VM. A compiled kernel runs serially: 2.4 MB of straight-line code per sample gains
-        # little from a second thread, whose start costs more (whole `predict` processes 0.89x the wall and CPU
-        # time of two threads, the same iterations), and the second core stays free (docs/performance.md)
-        par_c = {name: () if name in self._found else par for name in COMPILED}
+        # per-sample kernels in CasADi's VM run on all cores (compiled ones serially: SampleKernels.over)
+        par = ("thread", THREADS) if THREADS > 1 else ()
         # the hand-target kernels too where a path puts a target at every sample (a few waypoints: serial)
         par_t = par if nt >= PARALLEL_TARGETS else ()
         sample_map, target_q_map = _dm(self.sample_map), _dm(self.target_q_map)
@@ -244,7 +241,7 @@ class NLP:
         q_targets = ca.reshape(target_q_map @ X, n, nt)
         dist = k.hand_jac.map(nt, *par_t)(q_targets, targets, body)[0] if nt else ca.MX(1, 0)
         g = ca.vertcat(ca.vec(k.node_val.map(N, *par)(w, loads, body)), dist.T, q_map @ X, rest_map @ X)
-        rows, rows_jac = k.over("node_jac", self._found, N, par_c["node_jac"])(w, loads, body)
+        rows, rows_jac = k.over("node_jac", self._found, N, par)(w, loads, body)
         dist_j, dist_grad = k.hand_jac.map(nt, *par_t)(q_targets, targets, body) if nt else (ca.MX(1, 0), ca.MX(1, 0))
         g_with_jac = ca.vertcat(ca.vec(rows), dist_j.T, q_map @ X, rest_map @ X)
         jac = ca.vertcat(_blockdiag(rows_jac, nw) @ sample_map,
@@ -260,11 +257,11 @@ class NLP:
             grad = sample_map.T @ ca.vec(effort_grad @ ca.diag(ca.DM(self.weights)))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
         mu = ca.reshape(lam_g[:m * N], m, N)
-        sample_hessians = k.over("node_hess", self._found, N, par_c["node_hess"])(
+        sample_hessians = k.over("node_hess", self._found, N, par)(
             w, loads, mu, lam_f * ca.DM(self.weights).T, body)[0]
         H = sample_map.T @ _blockdiag(sample_hessians, nw) @ sample_map
         if nt:
-            target_hessians = k.over("hand_hess", self._found, nt, par_c["hand_hess"] if par_t else ())(
+            target_hessians = k.over("hand_hess", self._found, nt, par_t)(
                 q_targets, targets, lam_g[m * N:m * N + nt].T, body)[0]
             H = H + target_q_map.T @ _blockdiag(target_hessians, n) @ target_q_map
         self._X, self._p, self._f, self._g = X, p, f, g
