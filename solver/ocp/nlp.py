@@ -62,7 +62,11 @@ WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": F
            "draft": 1e-3, "draft_far": FAR_MU, "refine": REFINE_MU}
 # the preview lets IPOPT adapt its barrier each iteration (mu_strategy adaptive): previews of the paper's examples
 # 0.28-1.42 s against 0.33-1.53 s in the same run, up to 3x faster on the heavy tasks' moved targets. The full
-# grid keeps the monotone barrier, which the same benchmark found better there (docs/performance.md)
+# grid keeps the monotone barrier, which the same benchmark found better there (docs/performance.md). The adaptive
+# barrier never falls back to IPOPT's monotone mode (adaptive_mu_globalization never-monotone-mode; IPOPT's filter
+# line search still globalises): from a warm state near an optimum, that fallback is where the heavy tasks' previews
+# spent their iterations: over 36 changes to the paper's examples 1877 coarse iterations against 2265, the
+# heavy tasks' medians per example 41-59 against 50-65 (docs/performance.md)
 ADAPTIVE = {"preview", "preview_far"}
 PARALLEL_TARGETS = 8    # hand targets from which their kernels run on all cores (a path: one per sample)
 # IPOPT's tolerance on its scaled optimality error for a grid whose solution is a result (feasibility stays at
@@ -300,7 +304,7 @@ class NLP:
                                  warm_start_bound_frac=push, warm_start_slack_bound_push=push,
                                  warm_start_slack_bound_frac=push, warm_start_mult_bound_push=push)
             if spec.warm in ADAPTIVE:
-                opts["ipopt"]["mu_strategy"] = "adaptive"
+                opts["ipopt"].update(mu_strategy="adaptive", adaptive_mu_globalization="never-monotone-mode")
             if spec.warm in DRAFT:
                 opts["ipopt"]["mu_target"] = DRAFT_MU
         if spec.hessian == "exact":
