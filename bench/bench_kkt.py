@@ -142,8 +142,8 @@ class Condensed:
         loads = pt.params[:LOAD_PARAMS * nl].reshape(nl, LOAD_PARAMS).T      # nlp.parameters()'s layout
         body = pt.params[LOAD_PARAMS * nl + 4 * nt:LOAD_PARAMS * nl + 4 * nt + nlp.n_body]
         mu = pt.lam_g[:m * N].reshape(N, m).T
-        _, RJ = k.fast("node_jac", nlp._found).map(N)(w, loads, body)
-        RH = k.fast("node_hess", nlp._found).map(N)(w, loads, mu, np.zeros((1, N)), body)
+        _, RJ = k.over("node_jac", nlp._found, N)(w, loads, body)
+        RH = k.node_hess_w.map(N)(w, loads, mu, np.zeros((1, N)), body)
         self.Jw = np.array(ca.DM(RJ)).reshape(m, N, nw).transpose(1, 0, 2)
         self.Hw = np.array(ca.DM(RH)).reshape(nw, N, nw).transpose(1, 0, 2)
         self.check_structure()

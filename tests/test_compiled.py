@@ -12,6 +12,7 @@ import threading
 import time
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -130,12 +131,18 @@ def test_compiled_kernels_equal_the_vm_bit_for_bit_and_predict_the_same(kernel_c
                         assert np.array_equal(np.array(r), np.array(out[o][:, lane * w:(lane + 1) * w])), \
                             (name, lanes, lane, o)
 
+    # the NLP's whole Hessian: the compiled kernel takes each sample's block onto its control points itself, the
+    # VM's NLP takes the same products in MX (NLP._on_samples); the same numbers to the bit
+    cc_nlp = nlp_for(bound.model, _spec(bound))
     with_cc = Predictor().predict(Task.from_dict(QUICK), assessment=False)
     monkeypatch.setenv("SANTOS_KERNELS", "vm")
+    vm_nlp = nlp_for(bound.model, _spec(bound))
+    assert "node_hess" in cc_nlp.compiled and vm_nlp.compiled == ()
+    point = [rng.standard_normal(cc_nlp.hess_fun.size_in(i)) for i in range(4)]
+    assert np.array_equal(np.array(ca.densify(cc_nlp.hess_fun(*point))), np.array(ca.densify(vm_nlp.hess_fun(*point))))
     with_vm = Predictor().predict(Task.from_dict(QUICK), assessment=False)
-    assert nlp_for(bound.model, _spec(bound)).compiled == ()
     assert with_cc.solver["iterations"] == with_vm.solver["iterations"]
-    assert np.allclose(with_cc.q, with_vm.q, rtol=0, atol=1e-12) and abs(with_cc.total_J - with_vm.total_J) < 1e-9
+    assert np.array_equal(with_cc.q, with_vm.q) and with_cc.total_J == with_vm.total_J
 
 
 @needs_cc
@@ -279,8 +286,6 @@ def test_a_batched_library_gives_each_samples_numbers_and_falls_back_to_scalar_c
     comparison and a selection, a shared input) evaluates four samples a call on the lanes and on the scalar path,
     each bit for bit the VM's; one with an operation the lanes do not know (fmin) is written as scalar C alone,
     and gives the same numbers too."""
-    import casadi as ca
-
     x, y, shared = ca.SX.sym("x", 3), ca.SX.sym("y", 2), ca.SX.sym("s", 2)
     known = ca.Function("known", [x, y, shared],
                         [ca.vertcat(ca.sin(x[0]) * y[1] - shared[0] / ca.cos(x[1]), ca.sqrt(x[2] ** 2 + 1.5) + 2.0),

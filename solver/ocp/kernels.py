@@ -2,7 +2,8 @@
 """Per-sample CasADi SX kernels of the prediction: the constraint rows of one output sample, their Jacobian and
 Hessian, the effort objective, and the hand-target distance, as functions of one sample's variables
 w = [q, qd, qdd, y] (rad, rad/s, rad/s^2; y the split variables of the metabolic objective, ocp/nlp.py) and of
-the body: the model's numbers (params.values), an input like the loads.
+the body: the model's numbers (params.values), an input like the loads. The Hessian kernel gives its block in the
+sample's own decision variables (its control points and split variables), so that the NLP only adds blocks.
 
 Built once per layout (every body of the family shares them), load structure and objective, and shared by the
 coarse and full grids. The derivative kernels are built only when used: where their compiled C is in the disk
@@ -22,14 +23,15 @@ from ..model import Model
 from ..params import layout, symbolic
 from . import batched, compiled
 
-__all__ = ["SampleKernels", "sample_kernels", "COMPILED", "PER_SAMPLE"]
+__all__ = ["SampleKernels", "sample_kernels", "COMPILED", "PER_SAMPLE", "SUPPORT"]
 
 # the kernels worth compiling: those of the Hessian and the Jacobian (CasADi never differentiates them; the
 # kernels inside g and f stay in the VM, since an external function carries no derivatives)
 COMPILED = ("node_jac", "node_hess", "hand_hess")
 # which of each compiled kernel's inputs differ from sample to sample (the loads and the body are shared)
-PER_SAMPLE = {"node_jac": (True, False, False), "node_hess": (True, False, True, True, False),
+PER_SAMPLE = {"node_jac": (True, False, False), "node_hess": (True, False, True, True, True, False),
               "hand_hess": (True, True, True, False)}
+SUPPORT = 4             # control points of a cubic B-spline that carry one sample (ocp/nlp.py, node_hess)
 
 
 def sample_kernels(model: Model, structure: tuple[tuple[int, str], ...], objective: str) -> SampleKernels:
@@ -39,10 +41,15 @@ def sample_kernels(model: Model, structure: tuple[tuple[int, str], ...], objecti
 
 
 class SampleKernels:
-    """node_val (w, loads, body) -> c; node_jac -> (c, dc/dw); node_hess (w, loads, mu, sw, body) -> Hessian of
-    mu.c + sw e; node_obj -> (e, de/dw) the effort; tau (w, loads, body) -> joint torques; hand_jac
-    (q, target, body) -> (d, dd/dq) and hand_hess (q, target, lam, body) -> lam d2d/dq2 with d the squared
-    grip-target distance over the squared tolerance. fast(name) is a kernel of COMPILED as loaded compiled C
+    """node_val (w, loads, body) -> c; node_jac -> (c, dc/dw); node_hess (w, loads, mu, sw, basis, body) -> the
+    upper triangle of the Hessian of mu.c + sw e in the sample's own decision variables [P, y]: P its SUPPORT
+    control points of every joint (joint-major: joint j's control point i at j * SUPPORT + i, rad), y its split
+    variables; basis (3, SUPPORT) gives q, qd, qdd from P (rows: the spline's basis and its first two derivatives
+    at the sample, 1, 1/s, 1/s^2). node_obj -> (e, de/dw) the effort; tau (w, loads, body) -> joint torques;
+    hand_jac (q, target, body) -> (d, dd/dq), d the squared grip-target distance over the squared tolerance;
+    hand_hess (q, target, lam, body) -> lam d2d/dq2, in q: a path's many targets would make that kernel's own
+    products onto the control points dearer than the NLP's sparse maps where it runs in the VM (docs/
+    performance.md). over(name, ...) maps a kernel of COMPILED as loaded compiled C
     where the disk cache has it, else the VM's."""
 
     def __init__(self, model: Model, structure: tuple[tuple[int, str], ...], objective: str) -> None:
@@ -69,12 +76,14 @@ class SampleKernels:
         d = ca.sumsqr(grip - target[:3]) * target[3]              # squared distance / tolerance^2
         self._w, self._loads, self._body, self._tau, self._c, self._effort = w, loads, body, tau, c, effort
         self._q_hand, self._target, self._d = q_hand, target, d
+        self._n = n
         self.node_val = ca.Function("node_val", [w, loads, body], [c])
         self.tau = ca.Function("tau", [w, loads, body], [tau])
         self.hand_jac = ca.Function("hand_jac", [q_hand, target, body], [d, ca.gradient(d, q_hand).T])
         # what each derivative kernel is derived from: its cache key in compiled.py
         mu, sw, lam = ca.SX.sym("mu", self.m), ca.SX.sym("sw"), ca.SX.sym("lam")
         self._mu, self._sw, self._lam = mu, sw, lam
+        self._basis = ca.SX.sym("basis", 3, SUPPORT)
         node_base = ca.Function("node_base", [w, loads, mu, sw, body], [c, effort]).serialize()
         hand_base = ca.Function("hand_base", [q_hand, target, lam, body], [d]).serialize()
         self.recipes = {"node_jac": node_base, "node_hess": node_base, "hand_hess": hand_base}
@@ -84,10 +93,33 @@ class SampleKernels:
         return ca.Function("node_jac", [self._w, self._loads, self._body], [self._c, ca.jacobian(self._c, self._w)])
 
     @cached_property
+    def _hessian_w(self) -> ca.SX:
+        """The Hessian of mu.c + sw e in w."""
+        return ca.hessian(ca.dot(self._mu, self._c) + self._sw * self._effort, self._w)[0]
+
+    @cached_property
+    def node_hess_w(self) -> ca.Function:
+        """(w, loads, mu, sw, body) -> the Hessian of mu.c + sw e in w (where node_hess runs in the VM, the NLP
+        takes it onto the control points itself: NLP._on_samples)."""
+        return ca.Function("node_hess_w", [self._w, self._loads, self._mu, self._sw, self._body], [self._hessian_w])
+
+    @cached_property
+    def onto_sample(self) -> ca.Function:
+        """basis (3, SUPPORT) -> dw/dz: w = [q, qd, qdd, y] from the sample's own decision variables z = [P, y], P
+        its SUPPORT control points of every joint (joint-major); linear, its entries the basis (node_hess)."""
+        n = self._n
+        z = ca.SX.sym("z", SUPPORT * n + self._w.numel() - 3 * n)
+        P = ca.reshape(z[:SUPPORT * n], SUPPORT, n)                  # column j: joint j's control points
+        w_of_z = ca.vertcat(*[ca.vec(self._basis[k, :] @ P) for k in range(3)], z[SUPPORT * n:])
+        return ca.Function("onto_sample", [self._basis], [ca.jacobian(w_of_z, z)])
+
+    @cached_property
     def node_hess(self) -> ca.Function:
-        lagrangian = ca.dot(self._mu, self._c) + self._sw * self._effort
-        return ca.Function("node_hess", [self._w, self._loads, self._mu, self._sw, self._body],
-                           [ca.hessian(lagrangian, self._w)[0]])
+        # the Hessian in w taken onto the sample's own variables inside the kernel, as straight-line code once
+        # compiled; where the kernel runs in the VM the NLP takes the same products in MX instead (NLP._on_samples)
+        dw = self.onto_sample(self._basis)
+        return ca.Function("node_hess", [self._w, self._loads, self._mu, self._sw, self._basis, self._body],
+                           [ca.triu(ca.mtimes(ca.mtimes(dw.T, self._hessian_w), dw))])
 
     @cached_property
     def node_obj(self) -> ca.Function:
@@ -123,9 +155,10 @@ class SampleKernels:
         calls = -(-n // batched.LANES)
         pad = calls * batched.LANES - n
         widths = [lib.size2_out(o) // batched.LANES for o in range(lib.n_out())]
+        width_in = [lib.size2_in(i) // batched.LANES for i in range(lib.n_in())]
 
         def mapped(*args: ca.MX) -> list[ca.MX]:
-            padded = [ca.horzcat(a, ca.repmat(a[:, -1], 1, pad)) if pad and each else a
-                      for a, each in zip(args, per_sample)]
+            padded = [ca.horzcat(a, ca.repmat(a[:, -w:], 1, pad)) if pad and each else a
+                      for a, each, w in zip(args, per_sample, width_in)]
             return [out[:, :width * n] if pad else out for out, width in zip(outputs(lib.map(calls)(*padded)), widths)]
         return mapped

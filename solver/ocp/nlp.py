@@ -35,7 +35,7 @@ from ..energy import heat_coefficients, trapezoid_weights
 from ..model import Model
 from ..params import layout, values
 from . import linsol
-from .kernels import sample_kernels
+from .kernels import SUPPORT, sample_kernels
 from .spec import ProblemSpec
 
 __all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS", "WARM_MU"]
@@ -113,6 +113,18 @@ def _dm(a: sps.spmatrix | np.ndarray) -> ca.DM:
     m.sort_indices()
     sp = ca.Sparsity(m.shape[0], m.shape[1], m.indptr.tolist(), m.indices.tolist())
     return ca.DM(sp, m.data.tolist())
+
+
+def _support(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the first of each time's SUPPORT control points, the basis on them side by side (rows, SUPPORT * times))
+    from B (rows, times, control points): the spline's basis (and derivatives) at the times."""
+    used = np.abs(B).max(axis=0) > 0.0                                              # (times, control points)
+    ncp = B.shape[2]
+    first = np.clip(np.argmax(used, axis=1), 0, ncp - SUPPORT)
+    cps = np.arange(ncp)[None, :]
+    if np.any(used & ((cps < first[:, None]) | (cps >= first[:, None] + SUPPORT))):
+        raise AssertionError(f"a time's spline basis spans more than {SUPPORT} control points")
+    return first, np.concatenate([B[:, j, f:f + SUPPORT] for j, f in enumerate(first)], axis=1)
 
 
 def _blockdiag(M: ca.MX, width: int) -> ca.MX:
@@ -202,6 +214,8 @@ class NLP:
             parts.append((r.ravel(), c.ravel(), np.ones(N * ny)))
         rows, cols, vals = (np.concatenate(z) for z in zip(*parts))
         self.sample_map = sps.csc_matrix((vals, (rows, cols)), shape=(nw * N, nx))   # all w stacked
+        # each sample's SUPPORT control points (the first of them) and the basis on them (node_hess)
+        self.first_cp, self.sample_basis = _support(B)
         qr, qc, qv = spline_rows(B[0], np.arange(N)[:, None] * n + np.arange(n)[None, :])
         self.q_map = sps.csc_matrix((qv, (qr, qc)), shape=(n * N, nx))               # q at every sample
         if self.nt:
@@ -218,6 +232,55 @@ class NLP:
                     row[j * ncp + a], row[j * ncp + b] = -1.0, 1.0
                     rest.append(row)
         self.rest_map = sps.csc_matrix(np.array(rest).reshape(-1, nx))
+
+    def _on_samples(self, hessians: ca.MX) -> ca.MX:
+        """node_hess's blocks side by side from the Hessians in w side by side (node_hess_w's, in the VM): the
+        kernel's own products, dw^T H then times dw, in MX over all samples at once (block-diagonal, so each
+        block's sums run in the kernel's order: the same numbers), cheaper than SX instructions in the VM."""
+        k, N = self.kernels, self.N
+        dw = [ca.DM(k.onto_sample(self.sample_basis[:, s * SUPPORT:(s + 1) * SUPPORT])) for s in range(N)]
+        out = ca.triu(ca.mtimes(ca.mtimes(ca.diagcat(*[d.T for d in dw]), _blockdiag(hessians, self.nw)),
+                                ca.diagcat(*dw)))
+        return ca.horzcat(*ca.diagsplit(out, dw[0].shape[1]))
+
+    def _onto_grid(self, blocks: ca.MX) -> ca.MX:
+        """The upper triangle, in x, of the sum of node_hess's blocks (one per sample, side by side, each in its
+        sample's own variables: SUPPORT control points of every joint from first_cp on, then its split variables).
+        The control point part is summed over the samples that share their control points (a product with a 0/1
+        matrix), then every part is added where it lies in x (constant sparse maps of the nonzeros)."""
+        n, N, ny, nP, first_cp, width = self.n, self.N, self.ny, self.nP, self.first_cp, blocks.shape[0]
+        r, c = (np.asarray(v) for v in blocks[:, :width].sparsity().get_triplet())    # every block's pattern
+        size = len(r)
+        if blocks.nnz() != N * size:
+            raise AssertionError("node_hess's blocks must share one sparsity")
+        nz = ca.reshape(blocks.nz[:], size, N)                          # column s: sample s's nonzeros
+        on_cps = c < SUPPORT * n                                        # CSC order: these come first
+        k = int(np.count_nonzero(on_cps))
+        if not on_cps[:k].all():
+            raise AssertionError("node_hess's blocks must list their control point part first")
+        groups, group = np.unique(first_cp, return_inverse=True)       # samples on the same control points
+        summed = nz[:k, :] @ _dm(sps.csc_matrix((np.ones(N), (np.arange(N), group)), shape=(N, len(groups))))
+
+        def cp(i: np.ndarray, first: np.ndarray) -> np.ndarray:
+            """x's index of a block's control point variable i, its control points starting at `first`"""
+            return (i // SUPPORT) * self.ncp + first + i % SUPPORT
+
+        def where(i: np.ndarray, first: np.ndarray, sample: np.ndarray) -> np.ndarray:
+            """x's index of sample `sample`'s variable i"""
+            return np.where(i < SUPPORT * n, cp(i, first), nP + sample * ny + (i - SUPPORT * n))
+        first = np.repeat(groups, k)                                    # vec(summed): group by group
+        R1, C1 = cp(np.tile(r[:k], len(groups)), first), cp(np.tile(c[:k], len(groups)), first)
+        sample = np.repeat(np.arange(N), size - k)                      # vec(the rest): sample by sample
+        first = first_cp[sample]
+        R2, C2 = where(np.tile(r[k:], N), first, sample), where(np.tile(c[k:], N), first, sample)
+        R, C = np.r_[R1, R2], np.r_[C1, C2]
+        if np.any(R > C):
+            raise AssertionError("node_hess's blocks must be upper triangles in x's order")
+        pairs, slot = np.unique(C * self.nx + R, return_inverse=True)        # column-major: CSC order
+        colind = np.searchsorted(pairs // self.nx, np.arange(self.nx + 1))
+        sparsity = ca.Sparsity(self.nx, self.nx, colind.tolist(), (pairs % self.nx).tolist())
+        scatter = sps.csc_matrix((np.ones(len(slot)), (slot, np.arange(len(slot)))), shape=(len(pairs), len(slot)))
+        return ca.MX(sparsity, _dm(scatter) @ ca.vertcat(ca.vec(summed), ca.vec(nz[k:, :])))
 
     def parameters(self, model: Model, load_p: np.ndarray, targets: np.ndarray, tolerances: np.ndarray) -> np.ndarray:
         """p for a solve: loads (10, loads), target points (targets, 3) with their tolerances (m), the body and its
@@ -261,13 +324,16 @@ class NLP:
             grad = sample_map.T @ ca.vec(effort_grad @ ca.diag(ca.DM(self.weights)))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
         mu = ca.reshape(lam_g[:m * N], m, N)
-        sample_hessians = k.over("node_hess", self._found, N, par)(
-            w, loads, mu, lam_f * ca.DM(self.weights).T, body)[0]
-        H = sample_map.T @ _blockdiag(sample_hessians, nw) @ sample_map
+        sw = lam_f * ca.DM(self.weights).T
+        if "node_hess" in self._found:         # each block on its sample's own variables from the compiled kernel
+            blocks = k.over("node_hess", self._found, N)(w, loads, mu, sw, ca.DM(self.sample_basis), body)[0]
+        else:
+            blocks = self._on_samples(k.node_hess_w.map(N, *par)(w, loads, mu, sw, body))
+        H = self._onto_grid(blocks)
         if nt:
             target_hessians = k.over("hand_hess", self._found, nt, par_t)(
                 q_targets, targets, lam_g[m * N:m * N + nt].T, body)[0]
-            H = H + target_q_map.T @ _blockdiag(target_hessians, n) @ target_q_map
+            H = H + ca.triu(target_q_map.T @ _blockdiag(target_hessians, n) @ target_q_map)
         self._X, self._p, self._f, self._g = X, p, f, g
         self.g_fun = ca.Function("g", [X, p], [g])
         self.f_fun = ca.Function("f", [X, p], [f])
