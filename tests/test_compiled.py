@@ -112,7 +112,7 @@ def test_compiled_kernels_equal_the_vm_bit_for_bit_and_predict_the_same(kernel_c
             for _ in range(batched.LANES):
                 args = [rng.standard_normal(vm.size_in(i)) for i in range(vm.n_in())]
                 args[-1] = body
-                if name != "hand_hess":
+                if name.startswith("node"):
                     args[1] = loads
                 samples.append(args)
             batch = [np.hstack([np.reshape(a[i], vm.size_in(i), order="F") for a in samples]) if per_sample[i]

@@ -132,12 +132,12 @@ def kernels(wanted: Wanted) -> dict[str, ca.Function]:
     missing = [name for name, path in paths.items() if not path.is_file()]
     if missing and m == "compiled":
         compile_now([(wanted[name][1](), wanted[name][2], paths[name]) for name in missing], cc)
-    elif missing:
-        for name in missing:
-            _compile_in_background(wanted[name][1], wanted[name][2], paths[name], cc)
+        missing = []
+    for name in missing:        # "auto": this build runs on what was cached when it began, the VM for the rest
+        _compile_in_background(wanted[name][1], wanted[name][2], paths[name], cc)
     found = {}
     for name, path in paths.items():
-        if path.is_file():
+        if name not in missing and path.is_file():
             try:
                 found[name] = _load(path, name)
             except RuntimeError:

@@ -25,12 +25,13 @@ from . import batched, compiled
 
 __all__ = ["SampleKernels", "sample_kernels", "COMPILED", "PER_SAMPLE", "SUPPORT"]
 
-# the kernels worth compiling: those of the Hessian and the Jacobian (CasADi never differentiates them; the
-# kernels inside g and f stay in the VM, since an external function carries no derivatives)
-COMPILED = ("node_jac", "node_hess", "hand_hess")
+# the kernels worth compiling: those of the constraints, their Jacobian and the Hessian. A compiled kernel carries
+# no derivatives, and the NLP gives IPOPT every derivative itself, so CasADi differentiates none of them (the effort
+# objective's node_obj, inside f, stays in the VM)
+COMPILED = ("node_val", "node_jac", "node_hess", "hand_jac", "hand_hess")
 # which of each compiled kernel's inputs differ from sample to sample (the loads and the body are shared)
-PER_SAMPLE = {"node_jac": (True, False, False), "node_hess": (True, False, True, True, True, False),
-              "hand_hess": (True, True, True, False)}
+PER_SAMPLE = {"node_val": (True, False, False), "node_jac": (True, False, False), "node_hess": (True, False, True, True, True, False),
+              "hand_jac": (True, True, False), "hand_hess": (True, True, True, False)}
 SUPPORT = 4             # control points of a cubic B-spline that carry one sample (ocp/nlp.py, node_hess)
 
 
@@ -86,7 +87,8 @@ class SampleKernels:
         self._basis = ca.SX.sym("basis", 3, SUPPORT)
         node_base = ca.Function("node_base", [w, loads, mu, sw, body], [c, effort]).serialize()
         hand_base = ca.Function("hand_base", [q_hand, target, lam, body], [d]).serialize()
-        self.recipes = {"node_jac": node_base, "node_hess": node_base, "hand_hess": hand_base}
+        self.recipes = {"node_val": node_base, "node_jac": node_base, "node_hess": node_base, "hand_jac": hand_base,
+                        "hand_hess": hand_base}
 
     @cached_property
     def node_jac(self) -> ca.Function:

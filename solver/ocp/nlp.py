@@ -306,10 +306,12 @@ class NLP:
         heat = p[n_loads + n_targets + self.n_body:]                  # h+, h- (n each)
         w = ca.reshape(sample_map @ X, nw, N)
         q_targets = ca.reshape(target_q_map @ X, n, nt)
-        dist = k.hand_jac.map(nt, *par_t)(q_targets, targets, body)[0] if nt else ca.MX(1, 0)
-        g = ca.vertcat(ca.vec(k.node_val.map(N, *par)(w, loads, body)), dist.T, q_map @ X, rest_map @ X)
+        dist = k.over("hand_jac", self._found, nt, par_t)(q_targets, targets, body)[0] if nt else ca.MX(1, 0)
+        rows_val = k.over("node_val", self._found, N, par)(w, loads, body)[0]
+        g = ca.vertcat(ca.vec(rows_val), dist.T, q_map @ X, rest_map @ X)
         rows, rows_jac = k.over("node_jac", self._found, N, par)(w, loads, body)
-        dist_j, dist_grad = k.hand_jac.map(nt, *par_t)(q_targets, targets, body) if nt else (ca.MX(1, 0), ca.MX(1, 0))
+        dist_j, dist_grad = k.over("hand_jac", self._found, nt, par_t)(q_targets, targets, body) if nt \
+            else (ca.MX(1, 0), ca.MX(1, 0))
         g_with_jac = ca.vertcat(ca.vec(rows), dist_j.T, q_map @ X, rest_map @ X)
         jac = ca.vertcat(_blockdiag(rows_jac, nw) @ sample_map,
                          _blockdiag(dist_grad, n) @ target_q_map if nt else ca.MX(0, self.nx), q_map, rest_map)
@@ -346,7 +348,9 @@ class NLP:
         opts: dict[str, Any] = {
             "grad_f": self.grad_f_fun,
             "jac_g": self.jac_g_fun,
-            "print_time": False,
+            # every derivative IPOPT needs is given below (grad_f, jac_g, hess_lag): CasADi differentiates nothing,
+            # so g may hold compiled kernels, which carry no derivatives (no multipliers of p, no nlp_grad)
+            "print_time": False, "calc_lam_p": False, "no_nlp_grad": True,
             "iteration_callback": callback,
             "ipopt": {
                 "print_level": 0, "sb": "yes", "tol": 1e-6 if spec.start_only else TOL, "constr_viol_tol": 1e-6,
