@@ -64,9 +64,9 @@ WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": F
 # 0.28-1.42 s against 0.33-1.53 s in the same run, up to 3x faster on the heavy tasks' moved targets. The full
 # grid keeps the monotone barrier, which the same benchmark found better there (docs/performance.md). The adaptive
 # barrier never falls back to IPOPT's monotone mode (adaptive_mu_globalization never-monotone-mode; IPOPT's filter
-# line search still globalises): from a warm state near an optimum, that fallback is where the heavy tasks' previews
-# spent their iterations: over 36 changes to the paper's examples 1877 coarse iterations against 2265, the
-# heavy tasks' medians per example 41-59 against 50-65 (docs/performance.md)
+# line search still globalises): over 36 changes to the paper's examples 1877 coarse iterations against 2265, the
+# heavy tasks' medians per example 41 and 59 against 50 and 65, the same previews or others within 2 % (7 %
+# lower in one); the full grid's warm solves gained less and lost on light tasks (docs/performance.md)
 ADAPTIVE = {"preview", "preview_far"}
 PARALLEL_TARGETS = 8    # hand targets from which their kernels run on all cores (a path: one per sample)
 # IPOPT's tolerance on its scaled optimality error for a grid whose solution is a result (feasibility stays at
