@@ -23,16 +23,24 @@ from ..model import Model
 from ..params import layout, symbolic
 from . import batched, compiled
 
-__all__ = ["SampleKernels", "sample_kernels", "COMPILED", "PER_SAMPLE", "SUPPORT"]
+__all__ = ["SampleKernels", "sample_kernels", "on_own_variables", "COMPILED", "PER_SAMPLE", "SUPPORT"]
 
 # the kernels worth compiling: those of the constraints, their Jacobian and the Hessian. A compiled kernel carries
 # no derivatives, and the NLP gives IPOPT every derivative itself, so CasADi differentiates none of them (the effort
 # objective's node_obj, inside f, stays in the VM)
 COMPILED = ("node_val", "node_jac", "node_hess", "hand_jac", "hand_hess")
 # which of each compiled kernel's inputs differ from sample to sample (the loads and the body are shared)
-PER_SAMPLE = {"node_val": (True, False, False), "node_jac": (True, False, False), "node_hess": (True, False, True, True, True, False),
-              "hand_jac": (True, True, False), "hand_hess": (True, True, True, False)}
+PER_SAMPLE = {"node_val": (True, False, False), "node_jac": (True, False, False),
+              "node_hess": (True, False, True, True, True, False), "hand_jac": (True, True, False),
+              "hand_hess": (True, True, True, False)}
 SUPPORT = 4             # control points of a cubic B-spline that carry one sample (ocp/nlp.py, node_hess)
+
+
+def on_own_variables(dw: ca.SX | ca.MX | ca.DM, hessian: ca.SX | ca.MX) -> ca.SX | ca.MX:
+    """The upper triangle of dw^T hessian dw, in this order of products: a Hessian in w taken onto the variables
+    that w is linear in (dw = dw/dz). node_hess takes it in SX inside the kernel, NLP._on_samples the same in MX
+    over all samples (block-diagonal), so that both give the same numbers to the bit."""
+    return ca.triu(ca.mtimes(ca.mtimes(dw.T, hessian), dw))
 
 
 def sample_kernels(model: Model, structure: tuple[tuple[int, str], ...], objective: str) -> SampleKernels:
@@ -48,10 +56,9 @@ class SampleKernels:
     variables; basis (3, SUPPORT) gives q, qd, qdd from P (rows: the spline's basis and its first two derivatives
     at the sample, 1, 1/s, 1/s^2). node_obj -> (e, de/dw) the effort; tau (w, loads, body) -> joint torques;
     hand_jac (q, target, body) -> (d, dd/dq), d the squared grip-target distance over the squared tolerance;
-    hand_hess (q, target, lam, body) -> lam d2d/dq2, in q: a path's many targets would make that kernel's own
-    products onto the control points dearer than the NLP's sparse maps where it runs in the VM (docs/
-    performance.md). over(name, ...) maps a kernel of COMPILED as loaded compiled C
-    where the disk cache has it, else the VM's."""
+    hand_hess (q, target, lam, body) -> lam d2d/dq2, in q (the NLP takes it onto the control points: inside the
+    kernel that was hardly faster for a path's many targets, docs/performance.md). over(name, ...) maps a kernel
+    of COMPILED as loaded compiled C where the disk cache has it, else the VM's."""
 
     def __init__(self, model: Model, structure: tuple[tuple[int, str], ...], objective: str) -> None:
         view, body = symbolic(model)
@@ -119,9 +126,8 @@ class SampleKernels:
     def node_hess(self) -> ca.Function:
         # the Hessian in w taken onto the sample's own variables inside the kernel, as straight-line code once
         # compiled; where the kernel runs in the VM the NLP takes the same products in MX instead (NLP._on_samples)
-        dw = self.onto_sample(self._basis)
         return ca.Function("node_hess", [self._w, self._loads, self._mu, self._sw, self._basis, self._body],
-                           [ca.triu(ca.mtimes(ca.mtimes(dw.T, self._hessian_w), dw))])
+                           [on_own_variables(self.onto_sample(self._basis), self._hessian_w)])
 
     @cached_property
     def node_obj(self) -> ca.Function:

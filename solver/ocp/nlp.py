@@ -35,7 +35,7 @@ from ..energy import heat_coefficients, trapezoid_weights
 from ..model import Model
 from ..params import layout, values
 from . import linsol
-from .kernels import SUPPORT, sample_kernels
+from .kernels import SUPPORT, on_own_variables, sample_kernels
 from .spec import ProblemSpec
 
 __all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS", "WARM_MU"]
@@ -235,12 +235,11 @@ class NLP:
 
     def _on_samples(self, hessians: ca.MX) -> ca.MX:
         """node_hess's blocks side by side from the Hessians in w side by side (node_hess_w's, in the VM): the
-        kernel's own products, dw^T H then times dw, in MX over all samples at once (block-diagonal, so each
-        block's sums run in the kernel's order: the same numbers), cheaper than SX instructions in the VM."""
+        kernel's own products (kernels.on_own_variables) in MX over all samples at once, block-diagonal, so each
+        block's sums run in the kernel's order (the same numbers); cheaper than SX instructions in the VM."""
         k, N = self.kernels, self.N
         dw = [ca.DM(k.onto_sample(self.sample_basis[:, s * SUPPORT:(s + 1) * SUPPORT])) for s in range(N)]
-        out = ca.triu(ca.mtimes(ca.mtimes(ca.diagcat(*[d.T for d in dw]), _blockdiag(hessians, self.nw)),
-                                ca.diagcat(*dw)))
+        out = on_own_variables(ca.diagcat(*dw), _blockdiag(hessians, self.nw))
         return ca.horzcat(*ca.diagsplit(out, dw[0].shape[1]))
 
     def _onto_grid(self, blocks: ca.MX) -> ca.MX:
