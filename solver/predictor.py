@@ -47,6 +47,15 @@ Preview = Callable[["Result"], Any]
 # with it where the loads are beyond the body's static strength at a start-guess station: 500 N pull 290 + 49 ->
 # 180 + 49 iterations, the same optimum (docs/performance.md)
 FAR_OVERLOAD = 1.1
+# A warm re-solve's coarse preview starts from the old coarse optimum (the previous preview's, or the cold solve's
+# coarse grid), corrected onto the new targets, where the old motion under the new loads stays within every torque
+# limit (|tau| / tau_max at most this): the coarse problem's optimum lies apart from the full grid's (fewer samples
+# price the energy otherwise), so from the full grid's motion a light task's preview first travelled that gap, with
+# the coarse grid's multipliers belonging to another point. Over nine changes to each light example 565 -> 422
+# iterations, to the same previews or lower ones (docs/performance.md). Where a limit binds (the heavy tasks) the coarse optima lie apart by more
+# than the change, and from the old coarse optimum the previews took as many iterations or more: they keep the full
+# grid's motion
+OWN_COARSE_OVERLOAD = 1.0
 
 
 class PredictionError(RuntimeError):
@@ -141,6 +150,7 @@ class Predictor:
         # body's static strength): a larger first barrier
         overload = float(np.max(np.abs(guess.tau) / model.torque_limit(guess.tau)))
         far = overload > FAR_OVERLOAD if duals is not None else bool(beyond)
+        own_coarse = duals is not None and duals.coarse is not None and overload <= OWN_COARSE_OVERLOAD
 
         t_build = time.perf_counter()
         problems = self._problems(bound, warm_start is not None, duals is not None, preview is not None, far)
@@ -152,7 +162,8 @@ class Predictor:
         iterations = 0
         for k, Pk in enumerate(starts):
             ev, used = self._solve_from(bound, spline, problems, k, Pk, params, progress, duals if k == 0 else None,
-                                        self._preview_of(bound, spline, guess, preview, t_start) if k == 0 else None)
+                                        self._preview_of(bound, spline, guess, preview, t_start) if k == 0 else None,
+                                        own_coarse)
             iterations += used
             score = (0 if ev.solver["converged"] and not ev.violated else 1, ev.objective_value)
             if best is None or score < best[0]:
@@ -252,10 +263,12 @@ class Predictor:
     def _solve_from(self, bound: BoundTask, spline: BSpline, problems: dict[str, NLP | None], k: int,
                     P: np.ndarray, params: np.ndarray, progress: Progress | None,
                     warm: SolverState | None = None,
-                    preview: Callable[[np.ndarray, dict, str], bool] | None = None) -> tuple[Evaluation, int]:
+                    preview: Callable[[np.ndarray, dict, str], bool] | None = None,
+                    own_coarse: bool = False) -> tuple[Evaluation, int]:
         """Start k. Cold: the coarse grid, then the full one from its control points. Warm from a previous
         solve's state: the full grid from the previous full state; with a preview, the coarse grid from that state
-        first, and the full grid as a draft from it, then refined from the draft's state. Without a state, a polish
+        first (from P, or with own_coarse from the old coarse optimum corrected onto the targets), and the full grid
+        as a draft from it, then refined from the draft's state. Without a state, a polish
         on the full grid. The coarse motion and the draft go to `preview`. Where the preview runs in a second
         thread beside the draft, that thread then races the draft to the motion (_Race)."""
         n = bound.model.n_dof
@@ -272,6 +285,10 @@ class Predictor:
         phase_iterations: dict[str, int] = {}
         states: dict[str, PhaseState] = {}
         P_start = P
+        P_coarse = P                                     # the coarse preview's start
+        if own_coarse and k == 0 and warm is not None and warm.coarse is not None \
+                and problems["warm_coarse"] is not None:
+            P_coarse = onto_targets(bound, spline, problems["warm_coarse"].split(warm.coarse.x))
         progress_lock = threading.Lock()
         race: _Race | None = None
         coarse_done = threading.Event()                  # the coarse preview has been handed over (or failed)
@@ -305,7 +322,8 @@ class Predictor:
                 state, start = states["draft"], P
                 x0 = state.x
             else:                  # a warm full grid (or its draft) starts from the corrected old motion
-                start = P_start if (state is not None and phase in ("draft", "full")) else P
+                start = P_start if (state is not None and phase in ("draft", "full")) else \
+                    P_coarse if (state is not None and phase == "coarse") else P
             P, stats, stopped, end = nlp.solve(bound.model, start, params, bound.load_parameters, bound.q_init,
                                                report, (state.lam_x, state.lam_g) if state is not None else None, x0)
             states[phase] = PhaseState(self._spec(bound, nlp.N), layout(bound.model).key, *end)

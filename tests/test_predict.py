@@ -457,6 +457,21 @@ def test_a_preview_comes_first_and_meets_the_targets(model, results):
             Predictor(model).predict(Task.from_dict(d), warm_start=r, preview=lambda res: res.solver["stage"] != stage)
 
 
+def test_a_preview_within_the_torque_limits_starts_from_the_old_coarse_optimum(model, results):
+    """Where the old motion stays within the torque limits, the warm preview starts from the old coarse optimum (its
+    grip corrected onto the targets), not from the full grid's motion: unchanged, the task's preview returns to the
+    cold solve's coarse motion in a few iterations (from the full grid's motion it took 35, to another optimum)."""
+    task, _ = results["lever_pull_10N"]
+    p = Predictor(model)
+    cold_previews: list = []
+    cold = p.predict(task, assessment=False, preview=cold_previews.append)
+    seen: list = []
+    warm = p.predict(task, warm_start=cold, assessment=False, preview=seen.append)
+    assert warm.data["initial_guess"]["torque_overload"] < 1.0
+    assert seen[0].solver["stage"] == "coarse" and seen[0].solver["iterations"] <= 12
+    assert seen[0].total_J == pytest.approx(cold_previews[0].total_J, rel=1e-4)
+
+
 def test_prepare_warm_builds_ahead_what_a_warm_resolve_needs(model):
     """The solver service calls prepare_warm in idle time: the re-solve after a change then builds nothing."""
     from solver import cache
