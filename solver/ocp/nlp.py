@@ -418,7 +418,7 @@ class NLP:
         def on_iteration(it: int, f: float, iterate: Callable[[], tuple[np.ndarray, np.ndarray]]) -> bool:
             def infeasibility() -> float:
                 x, g = iterate()
-                return float(np.max(np.r_[0.0, lbg - g, g - ubg, lbx - x, x - ubx]))
+                return float(max(0.0, np.max(lbg - g), np.max(g - ubg), np.max(lbx - x), np.max(x - ubx)))
             return report(it, f, infeasibility) is not False
 
         kkt = self.kkt
@@ -487,10 +487,28 @@ class _IterationCallback(ca.Callback):
     def get_sparsity_in(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self.sizes[ca.nlpsol_out(i)], 1)
 
-    def eval(self, arg: list) -> list:
+    def has_eval_buffer(self) -> bool:
+        """IPOPT's iterate is read in place (eval_buffer): converting x and g from DMs took 0.4 ms an iteration,
+        4 % of a cold command-line solve where every iteration reports its infeasibility."""
+        return True
+
+    def eval_buffer(self, arg: list, res: list) -> int:
+        """arg: nlpsol's outputs as buffers, valid during the call; res[0]: 1 to stop the solve."""
+        out = np.frombuffer(res[0], dtype=float)
+        out[0] = 0.0
         state: _SolveState | None = getattr(_active, "state", None)
         if state is None or state.report is None:
-            return [0]
+            return 0
+        state.iteration += 1
+        f = float(np.frombuffer(arg[self._index["f"]], dtype=float)[0])
+
+        def iterate() -> tuple[np.ndarray, np.ndarray]:      # copied only if the report asks
+            return (np.frombuffer(arg[self._index["x"]], dtype=float).copy(),
+                    np.frombuffer(arg[self._index["g"]], dtype=float).copy())
+        if not state.report(state.iteration, f, iterate):
+            state.stopped = True
+            out[0] = 1.0
+        return 0
         state.iteration += 1
         f = float(arg[self._index["f"]])
 
