@@ -7,7 +7,7 @@ as the predictor.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import casadi as ca
@@ -17,6 +17,7 @@ from scipy.optimize import least_squares
 from .dynamics import LOAD_PARAMS, inverse_dynamics_sx
 from .cache import SolverPool, cached
 from .kinematics import end_effector_position, frames_sx, jacobian
+from .ocp import compiled
 from .model import Model
 from .params import layout, symbolic, values
 
@@ -87,13 +88,30 @@ WARM_HOLD = {"warm_start_init_point": "yes", "mu_init": 1e-5, "warm_start_bound_
              "warm_start_mult_bound_push": 1e-6}
 
 
-def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elastic: bool,
-                    warm: bool = False) -> SolverPool:
-    """IPOPT on x = q (hard torque limits) or, elastic, x = [q, s] with the torque limits relaxed by s >= 0
-    (fractions of tau_pos, tau_neg) at a price: that problem is always feasible, and an exact penalty: where the
-    loads can be held, its solution has s = 0 and is the least-effort posture of the hard problem. The model's
-    numbers are parameters (params.py), so one build serves every body of the layout."""
-    def build() -> SolverPool:
+# IPOPT's derivatives of a holding problem, made by the same factory calls as CasADi's nlpsol makes them itself
+# (so the same numbers): nlpsol option -> (name, inputs, outputs, aux). Given to nlpsol, they come compiled from
+# the kernels' disk cache where ocp/compiled.py has them: making them symbolically took 100-130 ms of every process's
+# first holding solve (docs/performance.md)
+DERIVATIVES = {"grad_f": ("grad_f", ["x", "p"], ["f", "grad:f:x"], {}),
+               "jac_g": ("jac_g", ["x", "p"], ["g", "jac:g:x"], {}),
+               "hess_lag": ("hess_l", ["x", "p", "lam:f", "lam:g"], ["triu:hess:gamma:x:x"], {"gamma": ["f", "g"]})}
+
+
+class _HoldingProblem(NamedTuple):
+    """A holding NLP in SX: its decision vector, parameters (with the body last), objective and constraints, and
+    the derivative kernels IPOPT wants ({name: (recipe, build, None)} for compiled.kernels; by nlpsol option in
+    DERIVATIVES' order)."""
+
+    x: ca.SX
+    p: ca.SX
+    f: ca.SX
+    g: ca.SX
+    wanted: dict[str, tuple[str, Callable[[], ca.Function], None]]
+
+
+def _holding_problem(model: Model, structure: tuple[tuple[int, str], ...], elastic: bool) -> _HoldingProblem:
+    """The holding NLP of _holding_solver, built once per layout, load structure and kind."""
+    def build() -> _HoldingProblem:
         view, body = symbolic(model)
         n, nl = model.n_dof, len(structure)
         q, s = ca.SX.sym("q", n), ca.SX.sym("s", n)
@@ -112,10 +130,37 @@ def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elasti
             x, f, g = ca.vertcat(q, s), f + ELASTIC_PRICE * ca.sum1(s), ca.vertcat(reach, tau / tpos - s, tau / tneg + s)
         else:
             x, g = q, ca.vertcat(reach, tau)
+        p_all = ca.vertcat(par, body)
+        oracle = ca.Function("holding", [x, p_all], [f, g], ["x", "p"], ["f", "g"])
+        recipe, prefix = oracle.serialize(), "holding_elastic" if elastic else "holding"
+
+        def derivative(name: str, spec: tuple) -> Callable[[], ca.Function]:
+            return lambda: oracle.factory(name, spec[1], spec[2], spec[3])
+        wanted = {f"{prefix}_{spec[0]}": (recipe + repr(spec), derivative(f"{prefix}_{spec[0]}", spec), None)
+                  for spec in DERIVATIVES.values()}
+        return _HoldingProblem(x, p_all, f, g, wanted)
+    return cached(layout(model).key, ("holding problem", structure, elastic), build)
+
+
+def _holding_solver(model: Model, structure: tuple[tuple[int, str], ...], elastic: bool,
+                    warm: bool = False) -> SolverPool:
+    """IPOPT on x = q (hard torque limits) or, elastic, x = [q, s] with the torque limits relaxed by s >= 0
+    (fractions of tau_pos, tau_neg) at a price: that problem is always feasible, and an exact penalty: where the
+    loads can be held, its solution has s = 0 and is the least-effort posture of the hard problem. The model's
+    numbers are parameters (params.py), so one build serves every body of the layout. IPOPT's derivatives are
+    compiled C where the kernels' disk cache has them (compiled.kernels: in "auto" mode those missing compile in
+    the background, and the next build after they land uses them), else made as nlpsol makes them."""
+    problem = _holding_problem(model, structure, elastic)
+    found = compiled.kernels(problem.wanted)
+
+    def build() -> SolverPool:
+        given = {option: found[name] if name in found else problem.wanted[name][1]()
+                 for option, name in zip(DERIVATIVES, problem.wanted)}
         ipopt = {"print_level": 0, "sb": "yes", "max_iter": HOLD_ITERATIONS, "tol": 1e-6, **(WARM_HOLD if warm else {})}
-        return SolverPool(lambda: ca.nlpsol("holding", "ipopt", {"x": x, "p": ca.vertcat(par, body), "f": f, "g": g},
-                                            {"print_time": False, "ipopt": ipopt}))
-    return cached(layout(model).key, ("holding", structure, elastic, warm), build)
+        return SolverPool(lambda: ca.nlpsol("holding", "ipopt", {"x": problem.x, "p": problem.p, "f": problem.f,
+                                                                 "g": problem.g},
+                                            {"print_time": False, "ipopt": ipopt, **given}))
+    return cached(layout(model).key, ("holding", structure, elastic, warm, tuple(sorted(found))), build)
 
 
 class Hold(NamedTuple):

@@ -146,6 +146,34 @@ def test_compiled_kernels_equal_the_vm_bit_for_bit_and_predict_the_same(kernel_c
 
 
 @needs_cc
+def test_the_holding_solves_get_their_derivatives_compiled_with_the_vms_numbers(kernel_cache, monkeypatch, rng):
+    """The start guess's holding solves get IPOPT's derivatives (ik.DERIVATIVES, made by the factory calls that
+    nlpsol makes itself) as compiled C from the cache, one evaluation a call: the VM's numbers to the bit, so the
+    same postures, hard and elastic."""
+    from solver import ik
+    monkeypatch.setenv("SANTOS_CACHE_DIR", str(kernel_cache))
+    monkeypatch.setenv("SANTOS_KERNELS", "compiled")
+    bound = _bound()
+    model = bound.model
+    args = (model, bound.targets.points[-1], float(bound.targets.tolerances[-1]), bound.structure,
+            bound.load_parameters, model.neutral)
+    with_cc = [ik.holding_posture(*args, elastic_first=elastic) for elastic in (False, True)]
+    for elastic in (False, True):
+        problem = ik._holding_problem(model, bound.structure, elastic)
+        found = compiled.kernels(problem.wanted)
+        assert sorted(found) == sorted(problem.wanted)
+        for name, (_, build, _) in problem.wanted.items():
+            vm = build()
+            point = [rng.standard_normal(vm.sparsity_in(i).nnz()) for i in range(vm.n_in())]
+            for ours, theirs in zip(found[name].call(point), vm.call(point)):
+                assert np.array_equal(np.array(ca.densify(ours)), np.array(ca.densify(theirs))), name
+    monkeypatch.setenv("SANTOS_KERNELS", "vm")
+    with_vm = [ik.holding_posture(*args, elastic_first=elastic) for elastic in (False, True)]
+    for a, b in zip(with_cc, with_vm):
+        assert np.array_equal(a.q, b.q) and a.iterations == b.iterations and a.held == b.held
+
+
+@needs_cc
 def test_a_warm_preview_beside_the_draft_gives_the_sequential_result(kernel_cache, monkeypatch):
     """With compiled kernels and the structured linear solver a warm re-solve's coarse preview runs in a second
     thread beside the full grid's draft: handed over first all the same, and the same result as one after the

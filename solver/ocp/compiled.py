@@ -117,14 +117,15 @@ def _load(path: Path, name: str) -> ca.Function:
         return _loaded[path]
 
 
-Wanted = dict[str, tuple[str, Callable[[], ca.Function], tuple[bool, ...]]]
+Wanted = dict[str, tuple[str, Callable[[], ca.Function], tuple[bool, ...] | None]]
 
 
 def kernels(wanted: Wanted) -> dict[str, ca.Function]:
     """The kernels of `wanted` ({name: (recipe, build, per-sample inputs)}) whose compiled C is cached, loaded:
-    each evaluates batched.LANES samples per call (ocp/batched.py). In "auto" mode a missing one is compiled in
-    the background for a later build; in "compiled" mode, all missing now, in parallel. A library that will not
-    load is dropped (the VM serves)."""
+    each evaluates batched.LANES samples per call (ocp/batched.py), or, where the per-sample inputs are None, one
+    evaluation a call (CasADi's own C of the function). In "auto" mode a missing one is compiled in the background
+    for a later build; in "compiled" mode, all missing now, in parallel. A library that will not load is dropped
+    (the VM serves)."""
     m = mode()
     if m == "vm" or (cc := compiler()) is None:
         return {}
@@ -145,10 +146,18 @@ def kernels(wanted: Wanted) -> dict[str, ca.Function]:
     return found
 
 
-def _source(fn: ca.Function, per_sample: tuple[bool, ...], folder: Path) -> Path:
-    """The batched library's C source of fn (batched.source) in a new file of `folder`, named like the kernel's
-    function names (letters and digits after the kernel's name and one underscore: CasADi's Function::check_name
-    refused a double or trailing one when the file's name was the code's)."""
+def _plain(fn: ca.Function) -> str:
+    """CasADi's own C of fn: a library exporting fn.name(), one evaluation a call."""
+    gen = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
+    gen.add(fn)
+    return gen.dump()
+
+
+def _source(fn: ca.Function, per_sample: tuple[bool, ...] | None, folder: Path) -> Path:
+    """The library's C source of fn (batched.source, or _plain where per_sample is None) in a new file of
+    `folder`, named like the kernel's function names (letters and digits after the kernel's name and one
+    underscore: CasADi's Function::check_name refused a double or trailing one when the file's name was the
+    code's)."""
     while True:
         src = str(folder / f"{fn.name()}_{uuid.uuid4().hex}.c")
         try:
@@ -157,14 +166,16 @@ def _source(fn: ca.Function, per_sample: tuple[bool, ...], folder: Path) -> Path
         except FileExistsError:
             continue
     try:
-        Path(src).write_text(batched.source(fn, per_sample), encoding="utf-8")
+        Path(src).write_text(batched.source(fn, per_sample) if per_sample is not None else _plain(fn),
+                             encoding="utf-8")
     except BaseException:
         Path(src).unlink(missing_ok=True)
         raise
     return Path(src)
 
 
-def compile_now(jobs: list[tuple[ca.Function, tuple[bool, ...], Path]], cc: tuple[str, str] | None = None) -> None:
+def compile_now(jobs: list[tuple[ca.Function, tuple[bool, ...] | None, Path]], cc: tuple[str, str] | None = None
+                ) -> None:
     """Compile each (function, its per-sample inputs, library path) now, in parallel, and wait; raises
     RuntimeError on a failure."""
     cc = cc or compiler()
@@ -202,7 +213,7 @@ def compile_source(text: str, path: Path, flags: tuple[str, ...], cc: tuple[str,
         raise RuntimeError(f"compiling {path.name} failed: {err[-400:] or f'exit code {run.returncode}'}")
 
 
-def _compile_in_background(build: Callable[[], ca.Function], per_sample: tuple[bool, ...], path: Path,
+def _compile_in_background(build: Callable[[], ca.Function], per_sample: tuple[bool, ...] | None, path: Path,
                            cc: tuple[str, str]) -> None:
     """Start a detached, niced compile of build() into `path` unless one is under way (its lock file)."""
     lock = path.with_suffix(".lock")
