@@ -52,9 +52,9 @@ FAR_OVERLOAD = 1.1
 # limit (|tau| / tau_max at most this): the coarse problem's optimum lies apart from the full grid's (fewer samples
 # price the energy otherwise), so from the full grid's motion a light task's preview first travelled that gap, with
 # the coarse grid's multipliers belonging to another point. Over nine changes to each light example 565 -> 422
-# iterations, to the same previews or lower ones (docs/performance.md). Where a limit binds (the heavy tasks) the coarse optima lie apart by more
-# than the change, and from the old coarse optimum the previews took as many iterations or more: they keep the full
-# grid's motion
+# iterations, to the same previews or lower ones. Where a limit binds (the heavy tasks), from the old coarse optimum
+# the previews took as many iterations or more (500 N pull, load +40 %: 662 against 240), so they keep the full
+# grid's motion (docs/performance.md)
 OWN_COARSE_OVERLOAD = 1.0
 
 

@@ -509,12 +509,3 @@ class _IterationCallback(ca.Callback):
             state.stopped = True
             out[0] = 1.0
         return 0
-        state.iteration += 1
-        f = float(arg[self._index["f"]])
-
-        def iterate() -> tuple[np.ndarray, np.ndarray]:      # converted only if the report asks (0.3 ms a call)
-            return np.array(arg[self._index["x"]]).ravel(), np.array(arg[self._index["g"]]).ravel()
-        if not state.report(state.iteration, f, iterate):
-            state.stopped = True
-            return [1]
-        return [0]
