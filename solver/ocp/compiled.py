@@ -1,7 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Kernels as compiled C, cached on disk and loaded with casadi.external: the same numbers as the CasADi VM
 (bit for bit, tests/test_compiled.py), at 2-4x the speed of the Hessian and Jacobian kernels, and again 2.4-2.5x
-where the CPU has AVX2 (batched.py: a library evaluates batched.LANES samples per call).
+where the CPU has AVX2 (batched.py: a library evaluates batched.LANES samples per call). The start guess's holding
+problems get their IPOPT derivatives the same way, one evaluation a call (solver/ik.py; their recipe holds the
+factory call that derives them).
 
 A kernel's library lives in the user cache folder (cache_dir()), named by a sha256 of what it is derived from
 (its base function, serialized), of the derivation code (kernels.py, batched.py), CasADi's version, the compiler's identity,
