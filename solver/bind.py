@@ -168,7 +168,7 @@ def targets_of(task: Task) -> Targets:
 def reach_postures(model: Model, targets: Targets, hints: Sequence[np.ndarray] | None = None) -> list[np.ndarray]:
     """Postures reaching each target, each searched first from its hint (if given), then from the previous
     target's posture; raises UnreachableError with the distance for the first one out of reach."""
-    from .ik import closest_reach          # scipy.optimize: only where a reach is checked
+    from .ik import closest_reach
     postures = []
     start: list[np.ndarray] = []
     for i, (label, p, tol) in enumerate(zip(targets.labels, targets.points, targets.tolerances)):

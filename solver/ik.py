@@ -12,7 +12,6 @@ from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import least_squares
 
 from .dynamics import LOAD_PARAMS, inverse_dynamics_sx
 from .cache import SolverPool, cached
@@ -25,6 +24,9 @@ __all__ = ["closest_reach", "posture_for", "holding_posture", "Hold"]
 
 
 def _solve(model: Model, target: np.ndarray, start: np.ndarray, reg: float, q_ref: np.ndarray) -> np.ndarray:
+    # imported here: scipy.optimize takes 0.25-0.45 s to import, which a process that checks no reach (the solver
+    # service before its first task, a sweep's scheduler) need not pay
+    from scipy.optimize import least_squares
     n = model.n_dof
     w = np.sqrt(reg)
 
