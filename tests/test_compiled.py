@@ -7,6 +7,7 @@ from __future__ import annotations
 import copy
 import ctypes
 import json
+import os
 import platform
 import threading
 import time
@@ -276,6 +277,31 @@ def test_a_broken_library_is_dropped_and_the_vm_serves(tmp_path, monkeypatch):
         compiled.library(name, k.recipes[name], compiled.compiler()).with_suffix(".lock").touch()
     assert "hand_hess" not in k.compiled() and not path.exists()
 
+
+
+@needs_cc
+def test_a_background_compile_removes_the_sources_killed_compiles_left(tmp_path, monkeypatch):
+    """A compile killed midway leaves its C source in the cache (10 MB for the Hessian's); the next background
+    compile removes those older than compiled.ORPHAN_SOURCE_S, and leaves younger ones (a queued compile's)."""
+    monkeypatch.setenv("SANTOS_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("SANTOS_KERNELS", "auto")
+    folder = tmp_path / "kernels"
+    folder.mkdir()
+    orphan, queued = folder / "node_hess_0123abcd.c", folder / "node_jac_4567ef01.c"
+    for src in (orphan, queued):
+        src.write_text("/* a compile's source */")
+    old = time.time() - compiled.ORPHAN_SOURCE_S - 60
+    os.utime(orphan, (old, old))
+    x = ca.SX.sym("x", 2)
+    tiny = ca.Function("tiny_square", [x], [x * x])
+    assert compiled.kernels({"tiny_square": ("x * x", lambda: tiny, None)}) == {}     # compiling in the background
+    library = compiled.library("tiny_square", "x * x", compiled.compiler())
+    deadline = time.time() + 120
+    while time.time() < deadline and (not library.is_file() or library.with_suffix(".lock").exists()):
+        time.sleep(0.2)
+    assert not orphan.exists() and queued.exists()
+    assert library.is_file() and np.array_equal(np.array(compiled.kernels(
+        {"tiny_square": ("x * x", lambda: tiny, None)})["tiny_square"](np.array([2.0, 3.0]))).ravel(), [4.0, 9.0])
 
 
 def test_a_machine_without_a_compiler_still_predicts(tmp_path):

@@ -41,6 +41,9 @@ __all__ = ["kernels", "available", "cache_dir", "compiler", "mode", "library", "
 FLAGS = ("-O1", "-ffp-contract=off", "-shared", "-fPIC")
 MODES = ("auto", "compiled", "vm")
 STALE_LOCK_S = 900.0           # a compile lock older than this was left by a compile that died
+# a kernel's C source older than this was left by a compile that was killed (each job removes its own source when
+# it ends; a queued one, waiting for the compiles before it, is minutes old): 10 MB for the Hessian's
+ORPHAN_SOURCE_S = 86400.0
 _JOB = Path(__file__).with_name("cc_job.py")
 _DERIVATION = hashlib.sha256(b"".join(Path(__file__).with_name(f).read_bytes()
                                       for f in ("kernels.py", "batched.py"))).hexdigest()
@@ -215,12 +218,25 @@ def compile_source(text: str, path: Path, flags: tuple[str, ...], cc: tuple[str,
         raise RuntimeError(f"compiling {path.name} failed: {err[-400:] or f'exit code {run.returncode}'}")
 
 
+def _remove_orphans(folder: Path) -> None:
+    """Remove the C sources in `folder` older than ORPHAN_SOURCE_S (left by compiles that were killed)."""
+    now = time.time()
+    for src in folder.glob("*.c"):
+        try:
+            if now - src.stat().st_mtime > ORPHAN_SOURCE_S:
+                src.unlink()
+        except OSError:
+            continue                           # gone already, or not ours to remove
+
+
 def _compile_in_background(build: Callable[[], ca.Function], per_sample: tuple[bool, ...] | None, path: Path,
                            cc: tuple[str, str]) -> None:
-    """Start a detached, niced compile of build() into `path` unless one is under way (its lock file)."""
+    """Start a detached, niced compile of build() into `path` unless one is under way (its lock file). Sources that
+    killed compiles left in the folder go first."""
     lock = path.with_suffix(".lock")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        _remove_orphans(path.parent)
         if lock.exists() and time.time() - lock.stat().st_mtime > STALE_LOCK_S:
             lock.unlink(missing_ok=True)
         fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
