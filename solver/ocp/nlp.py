@@ -340,7 +340,7 @@ class NLP:
         self.f_fun = ca.Function("f", [X, p], [f])
         self.grad_f_fun = ca.Function("grad_f", [X, p], [f, grad])
         self.jac_g_fun = ca.Function("jac_g", [X, p], [g_with_jac, jac])
-        self.hess_fun = ca.Function("hess_lag", [X, p, lam_f, lam_g], [ca.triu(H)])
+        self.hess_fun = ca.Function("hess_lag", [X, p, lam_f, lam_g], [H])      # an upper triangle, as IPOPT takes it
 
     def _options(self, callback: ca.Callback) -> dict[str, Any]:
         spec = self.spec
