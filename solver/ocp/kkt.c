@@ -194,15 +194,16 @@ typedef struct {
     int ngg, *gg_e, *gg_a, *gg_b;
     int nll, *ll_e, *ll_off, *ll_offT;
     int ncp, *cp_e, *cp_u, *cp_g;          /* coupling entries, sorted by unknown */
+    double *cv;                             /* their values in the last factorisation, gathered in that order */
     int *ustart;                            /* unknown u's coupling entries: [ustart[u], ustart[u + 1]) */
     int ngrp, *grp_start, *grp_blocks;      /* groups of blocks sharing their support in G */
     int *rstart, *rcols;                    /* group g's support: rcols[rstart[g] .. rstart[g + 1]) */
     int *cp_r;                              /* coupling entry -> position of its G index in its group's support */
     int max_s, max_r, max_grp_rows;
-    double *S, *factors, *inv;              /* S: nG x nG; the blocks' factors and inverses */
+    double *S, *factors, *inv, *invT;       /* S: nG x nG; the blocks' factors, inverses, inverses by column */
     int *Sperm, *perm;
     signed char *Skind, *kind;
-    double *Y, *U, *work, *xg;              /* block work: Y (s x r), U (r x r) */
+    double *Y, *YT, *U, *work, *xg;         /* block work: Y (s x r) and its transpose, U (r x r) */
     double *Ad, *Yd;                        /* group work: the dense members' C and Y rows (rows x r each) */
     /* the dense part's ordering (reverse Cuthill-McKee, each tie multiplier after a partner), its profile and
        pivots: low[k] the last row of column k that its factorisation touches, two[k] = 1 where k, k + 1 pivot
@@ -217,9 +218,9 @@ typedef struct {
 static void kkt_free(Kkt *k) {
     if (!k) return;
     void *ptrs[] = {k->gidx, k->blk, k->bpos, k->bstart, k->bmem, k->foff, k->poff, k->gg_e, k->gg_a, k->gg_b,
-                    k->ll_e, k->ll_off, k->ll_offT, k->cp_e, k->cp_u, k->cp_g, k->ustart, k->grp_start,
-                    k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->inv, k->Sperm, k->perm,
-                    k->Skind, k->kind, k->Y, k->U, k->work, k->xg, k->Ad, k->Yd, k->low, k->two, k->Scopy};
+                    k->ll_e, k->ll_off, k->ll_offT, k->cp_e, k->cp_u, k->cp_g, k->cv, k->ustart, k->grp_start,
+                    k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->inv, k->invT, k->Sperm, k->perm,
+                    k->Skind, k->kind, k->Y, k->YT, k->U, k->work, k->xg, k->Ad, k->Yd, k->low, k->two, k->Scopy};
     for (size_t i = 0; i < sizeof ptrs / sizeof *ptrs; ++i) free(ptrs[i]);
     free(k);
 }
@@ -326,7 +327,7 @@ static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
         }
     ALLOC(k->gg_e, ngg); ALLOC(k->gg_a, ngg); ALLOC(k->gg_b, ngg);
     ALLOC(k->ll_e, nll); ALLOC(k->ll_off, nll); ALLOC(k->ll_offT, nll);
-    ALLOC(k->cp_e, ncp); ALLOC(k->cp_u, ncp); ALLOC(k->cp_g, ncp); ALLOC(k->cp_r, ncp);
+    ALLOC(k->cp_e, ncp); ALLOC(k->cp_u, ncp); ALLOC(k->cp_g, ncp); ALLOC(k->cp_r, ncp); ALLOC(k->cv, ncp);
     ALLOC(k->ustart, n + 1);
     for (int i = 0; i < n; ++i)
         for (int e = ia[i] - 1; e < ia[i + 1] - 1; ++e) {
@@ -429,9 +430,9 @@ static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
     if (ordered != 0) { kkt_free(k); return ordered; }
     ALLOC(k->S, (size_t)nG * nG); ALLOC(k->Scopy, (size_t)nG * nG);
     ALLOC(k->Sperm, nG + 1); ALLOC(k->Skind, nG + 1);
-    ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->inv, k->foff[nb] + 1);
+    ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->inv, k->foff[nb] + 1); ALLOC(k->invT, k->foff[nb] + 1);
     ALLOC(k->perm, k->poff[nb] + 1); ALLOC(k->kind, k->poff[nb] + 1);
-    ALLOC(k->Y, (size_t)max_rows * max_r + 1);
+    ALLOC(k->Y, (size_t)max_rows * max_r + 1); ALLOC(k->YT, (size_t)max_rows * max_r + 1);
     ALLOC(k->Ad, (size_t)max_rows * max_r + 1); ALLOC(k->Yd, (size_t)max_rows * max_r + 1);
     ALLOC(k->U, (size_t)max_r * max_r + 1); ALLOC(k->work, (n > max_r ? n : max_r) + MAX_BLOCK + 1);
     ALLOC(k->xg, nG + 1);
@@ -622,6 +623,9 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
     int nG = k->nG, singular = 0;
     *pos = *neg = 0;
     memset(k->factors, 0, sizeof(double) * (size_t)k->foff[k->nb]);
+    /* the coupling values gathered once, in one loop of independent loads: read where they lie (scattered over
+       the matrix), inside the products below, each cost a cache miss the products waited for */
+    for (int c = 0; c < k->ncp; ++c) k->cv[c] = a[k->cp_e[c]];
     for (int t = 0; t < k->nll; ++t) {
         double v = a[k->ll_e[t]];
         k->factors[k->ll_off[t]] += v;
@@ -629,13 +633,13 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
     }
     for (int b = 0; b < k->nb; ++b) {                        /* each block factorised, then inverted (s <= 64) */
         int s = k->bstart[b + 1] - k->bstart[b];
-        double *F = k->factors + k->foff[b], *M = k->inv + k->foff[b];
+        double *F = k->factors + k->foff[b], *M = k->inv + k->foff[b], *MT = k->invT + k->foff[b];
         if (ldl_bk(F, s, k->perm + k->poff[b], k->kind + k->poff[b], pos, neg)) { singular = 1; continue; }
         for (int l = 0; l < s; ++l) {
             double col[MAX_BLOCK];
             for (int m = 0; m < s; ++m) col[m] = m == l;
             ldl_solve(F, s, k->perm + k->poff[b], k->kind + k->poff[b], col, k->work);
-            for (int m = 0; m < s; ++m) M[m * s + l] = col[m];
+            for (int m = 0; m < s; ++m) M[m * s + l] = MT[l * s + m] = col[m];
         }
     }
     if (singular) return ERR_SINGULAR;
@@ -657,18 +661,22 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
         memset(U, 0, sizeof(double) * (size_t)r * r);
         for (int t = k->grp_start[g]; t < k->grp_start[g + 1]; ++t) {
             int b = k->grp_blocks[t], s = k->bstart[b + 1] - k->bstart[b];
-            double *Y = k->Y;
-            /* Y = K_b^-1 C = M C over C's nonzeros */
-            const double *M = k->inv + k->foff[b];
-            memset(Y, 0, sizeof(double) * (size_t)s * r);
+            double *Y = k->Y, *YT = k->YT;
+            /* Y = K_b^-1 C = M C over C's nonzeros, built by columns (YT, contiguous in both YT and M's column),
+               then transposed: the same sums in the same order */
+            const double *MT = k->invT + k->foff[b];
+            memset(YT, 0, sizeof(double) * (size_t)s * r);
             for (int l = 0; l < s; ++l) {
                 int u = k->bmem[k->bstart[b] + l];
+                const double *Ml = MT + (size_t)l * s;
                 for (int c = k->ustart[u]; c < k->ustart[u + 1]; ++c) {
-                    double v = a[k->cp_e[c]];
-                    int q = k->cp_r[c];
-                    for (int m = 0; m < s; ++m) Y[m * r + q] += M[m * s + l] * v;
+                    double v = k->cv[c];
+                    double *yq = YT + (size_t)k->cp_r[c] * s;
+                    for (int m = 0; m < s; ++m) yq[m] += Ml[m] * v;
                 }
             }
+            for (int q = 0; q < r; ++q)
+                for (int m = 0; m < s; ++m) Y[(size_t)m * r + q] = YT[(size_t)q * s + m];
             /* U += C^T Y over C's nonzeros, the upper triangle (U's rows p, columns q >= p). A member coupled to
                most of the support (a torque row's multiplier: every joint's control points) is kept for the dense
                product below; the others update U row by row here */
@@ -678,13 +686,13 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
                 if (2 * (k->ustart[u + 1] - k->ustart[u]) >= r && r >= DENSE_SUPPORT) {
                     double *ad = k->Ad + (size_t)nd * r;
                     memset(ad, 0, sizeof(double) * (size_t)r);
-                    for (int c = k->ustart[u]; c < k->ustart[u + 1]; ++c) ad[k->cp_r[c]] += a[k->cp_e[c]];
+                    for (int c = k->ustart[u]; c < k->ustart[u + 1]; ++c) ad[k->cp_r[c]] += k->cv[c];
                     memcpy(k->Yd + (size_t)nd * r, y, sizeof(double) * (size_t)r);
                     ++nd;
                     continue;
                 }
                 for (int c = k->ustart[u]; c < k->ustart[u + 1]; ++c) {
-                    double v = a[k->cp_e[c]];
+                    double v = k->cv[c];
                     int p0 = k->cp_r[c];
                     double *Ur = U + (size_t)p0 * r;
                     for (int q = p0; q < r; ++q) Ur[q] += v * y[q];
@@ -707,11 +715,16 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
                 for (int q = p; q < r; ++q) Ur[q] += v0 * y0[q];
             }
         }
+        /* S -= U into S's lower triangle only, the one its factorisations read (element (i, j), i >= j, at
+           S[j * nG + i]); the support's order is not the dense part's, so each pair goes where its larger
+           index is the row */
         for (int p = 0; p < r; ++p) {
-            double *Sr = S + (size_t)R[p] * nG;
             const double *Ur = U + (size_t)p * r;
-            for (int q = p; q < r; ++q) Sr[R[q]] -= Ur[q];
-            for (int q = 0; q < p; ++q) Sr[R[q]] -= U[(size_t)q * r + p];
+            int i = R[p];
+            for (int q = p; q < r; ++q) {
+                int j = R[q];
+                S[j > i ? (size_t)i * nG + j : (size_t)j * nG + i] -= Ur[q];
+            }
         }
     }
     /* the profile factorisation; Bunch-Kaufman from a copy where a pivot is too small */
@@ -736,7 +749,7 @@ static void apply(const double *M, int s, const double *in, double *out) {
     }
 }
 
-static void solve(Kkt *k, const double *a, double *x) {
+static void solve(Kkt *k, double *x) {  /* the coupling values: k->cv, of the factorisation */
     double *xg = k->xg, col[MAX_BLOCK], z[MAX_BLOCK];
     for (int i = 0; i < k->n; ++i) if (k->gidx[i] >= 0) xg[k->gidx[i]] = x[i];
     for (int b = 0; b < k->nb; ++b) {                        /* local solves, and their share of the dense rhs */
@@ -745,7 +758,7 @@ static void solve(Kkt *k, const double *a, double *x) {
         for (int m = 0; m < s; ++m) z[m] = x[mem[m]];
         apply(k->inv + k->foff[b], s, z, col);
         for (int m = 0; m < s; ++m)
-            for (int c = k->ustart[mem[m]]; c < k->ustart[mem[m] + 1]; ++c) xg[k->cp_g[c]] -= a[k->cp_e[c]] * col[m];
+            for (int c = k->ustart[mem[m]]; c < k->ustart[mem[m] + 1]; ++c) xg[k->cp_g[c]] -= k->cv[c] * col[m];
     }
     if (k->envelope) profile_solve(k->S, k->nG, k->low, k->two, xg);
     else ldl_solve(k->S, k->nG, k->Sperm, k->Skind, xg, k->work);
@@ -754,7 +767,7 @@ static void solve(Kkt *k, const double *a, double *x) {
         const int *mem = k->bmem + k->bstart[b];
         for (int m = 0; m < s; ++m) {
             double v = x[mem[m]];
-            for (int c = k->ustart[mem[m]]; c < k->ustart[mem[m] + 1]; ++c) v -= a[k->cp_e[c]] * xg[k->cp_g[c]];
+            for (int c = k->ustart[mem[m]]; c < k->ustart[mem[m] + 1]; ++c) v -= k->cv[c] * xg[k->cp_g[c]];
             z[m] = v;
         }
         apply(k->inv + k->foff[b], s, z, col);
@@ -809,7 +822,7 @@ EXPORT void pardiso(void **pt, const int *maxfct, const int *mnum, const int *mt
     }
     if (*phase == 13 || *phase == 23 || *phase == 33) {
         if (!k->factored) { *error = ERR_SINGULAR; return; }
-        for (int r = 0; r < *nrhs; ++r) solve(k, a, b + (size_t)r * k->n);
+        for (int r = 0; r < *nrhs; ++r) solve(k, b + (size_t)r * k->n);
         iparm[6] = 0;                                        /* no iterative refinement steps */
     }
 }
