@@ -229,8 +229,8 @@ class Predictor:
                 if staged and coarse_n
                 else None,
                 "full": nlp_for(model, self._spec(bound, n_samples)) if cold else None,
-                # the second way of a staged re-solve's race (_Race): the cold solve's full grid
-                "from_preview": nlp_for(model, self._spec(bound, n_samples))
+                # the second way of a staged re-solve's race (_Race): the full grid from the preview's state
+                "from_preview": nlp_for(model, self._spec(bound, n_samples, "from_coarse"))
                 if staged and coarse_n and CONCURRENT_PREVIEW else None,
                 "coarse": nlp_for(model, self._spec(bound, coarse_n, "far" if far else "", start_only=True))
                 if coarse_n and cold
@@ -348,8 +348,8 @@ class Predictor:
                 and all(nlp.linear_solver == "structured" and nlp.compiled for _, nlp, _ in phases[:2]):
             # a warm re-solve's coarse preview in a second thread, beside the full grid's draft: both start from
             # the previous solve's state, and the structured linear solver and the compiled kernels leave the
-            # second core free (docs/performance.md). That thread then races the draft to the motion, from the
-            # preview's control points on the cold solve's full grid.
+            # second core free (docs/performance.md). That thread then races the draft to the motion, on the full
+            # grid from the preview's whole state (resampled onto the full grid).
             race = _Race() if problems.get("from_preview") is not None else None
 
             def second() -> None:
@@ -365,7 +365,8 @@ class Predictor:
                     race.end("preview", clock, False)
                     return
                 try:
-                    ended = run("from_preview", problems["from_preview"], None, done[0], clock)
+                    ended = run("from_preview", problems["from_preview"],
+                                resampled(states["coarse"], problems["from_preview"].N, n), done[0], clock)
                 except BaseException:
                     race.end("preview", clock, False)
                     raise
@@ -422,9 +423,11 @@ def _converged(stats: dict) -> bool:
 # take turns, and the VM's kernels use every core already). docs/performance.md has the figures.
 CONCURRENT_PREVIEW = True
 # ... and that thread then races the draft to the motion: once the draft has run RACE_AFTER full-grid iterations
-# (about all that a light task's draft and refinement take), the full grid with a cold solve's barrier from the
-# preview's control points. The heavy tasks' drafts take 190-200 iterations where that takes 60-90 (500 N pull,
-# end +5 cm and load +20 %: 4.50 and 4.42 s -> 2.30 and 3.51 s, docs/performance.md). COARSE_SHARE: a coarse
+# (about all that a light task's draft and refinement take), the full grid from the preview's end state: its
+# control points, and its multipliers resampled onto the full grid (state.resampled), at a cold solve's first
+# barrier ("from_coarse", ocp/nlp.py). The heavy tasks' drafts take 190-200 iterations where that takes 50-60
+# (500 N pull, end +5 cm and load +20 %: 4.50 and 4.42 s -> 2.30 and 3.51 s with the control points alone, 60-80
+# iterations; with the multipliers too 54 and 50 iterations, docs/performance.md). COARSE_SHARE: a coarse
 # iteration's cost in full-grid iterations, the race's clock for the preview that precedes the second way.
 RACE_AFTER = 40
 COARSE_SHARE = 1 / 3

@@ -20,6 +20,8 @@ import pytest
 from solver import predictor
 from solver.bind import bind
 from solver.ocp import batched, compiled
+from solver.ocp import nlp as nlp_module
+from solver.ocp.state import PhaseState, resampled
 from solver.ocp.kernels import COMPILED, PER_SAMPLE, sample_kernels
 from solver.ocp.nlp import nlp_for
 from solver.params import values
@@ -229,6 +231,34 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
     again = p.predict(Task.from_dict(heavy), warm_start=runs[0], assessment=False)
     assert again.success and again.solver["warm_start"] == "duals"
     assert again.total_J == pytest.approx(runs[0].total_J, rel=1e-4)
+
+
+@needs_cc
+def test_the_races_second_way_starts_from_the_previews_whole_state(kernel_cache, monkeypatch):
+    """The race's second way solves the full grid from the coarse preview's end state: its control points and its
+    multipliers carried onto the full grid (state.resampled), at a cold solve's first barrier ("from_coarse"), not
+    from the control points alone; the motion it gives meets the task."""
+    p, cold = _compiled_cold(kernel_cache, monkeypatch)
+    heavy = copy.deepcopy(QUICK)
+    heavy["loads"][0]["mass"] *= 3
+    seen: dict[str, list] = {}
+    solve = nlp_module.NLP.solve
+
+    def spy(self, model, P0, params, load_p, q_init, report, duals=None, x0=None):
+        out = solve(self, model, P0, params, load_p, q_init, report, duals, x0)
+        seen.setdefault(self.spec.warm, []).append((self, P0, duals, out))
+        return out
+    monkeypatch.setattr(nlp_module.NLP, "solve", spy)
+    r = p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False, preview=lambda res: None)
+    assert r.solver["motion_from"] == "preview" and r.success
+    (second, P0, duals, _), = seen["from_coarse"]
+    (coarse, _, _, (P_coarse, _, _, end)), = seen.get("preview", []) + seen.get("preview_far", [])
+    assert second.N == len(r.times) and coarse.N < second.N
+    assert np.array_equal(P0, P_coarse)                              # from the preview's control points
+    carried = resampled(PhaseState(coarse.spec, "", *end), second.N, second.n)
+    assert duals is not None
+    assert np.array_equal(duals[0], carried.lam_x) and np.array_equal(duals[1], carried.lam_g)
+    assert nlp_module.WARM_MU["from_coarse"] == nlp_module.MU
 
 
 @needs_cc

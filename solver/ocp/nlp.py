@@ -54,12 +54,18 @@ FAR_MU = 0.1            # ... from a start far beyond the torque limits: a cold 
 # 11-16 iterations instead of 19-63, with energies 0.01-0.12 % above the optimum's. The motion then goes on from the
 # draft's whole end state ("refine", its split variables off their bounds) at the barrier REFINE_MU, with tiny
 # pushes; the draft and the refinement together take about the iterations of one "duals" solve (docs/performance.md)
+#
+# "from_coarse": the full grid from a coarse grid's end state (state.resampled: its multipliers interpolated in
+# time and scaled by the samples' weights) at a cold solve's first barrier: the second way of a re-solve's race
+# (predictor._Race), from the preview. The 500 N pull's end +5 cm and load +20 % took 54 and 50 iterations that way
+# against 61 and 81 from the preview's control points alone, to the same optima; as the start of a cold solve's full
+# grid it lost on other tasks (docs/performance.md), where the race keeps the draft's way
 DRAFT = {"draft", "draft_far"}
 DRAFT_MU = 1e-3
 REFINE_MU = 1e-4
 REFINE_PUSH = 1e-8
 WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": FAR_MU,
-           "draft": 1e-3, "draft_far": FAR_MU, "refine": REFINE_MU}
+           "draft": 1e-3, "draft_far": FAR_MU, "refine": REFINE_MU, "from_coarse": MU}
 # the preview lets IPOPT adapt its barrier each iteration (mu_strategy adaptive): previews of the paper's examples
 # 0.28-1.42 s against 0.33-1.53 s in the same run, up to 3x faster on the heavy tasks' moved targets. The full
 # grid keeps the monotone barrier, which the same benchmark found better there (docs/performance.md). The adaptive

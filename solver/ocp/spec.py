@@ -27,7 +27,8 @@ class ProblemSpec:
     # "duals_far": the same with a larger first barrier, where the old motion is well beyond the new torque limits;
     # "preview", "preview_far": the same for a warm re-solve's coarse preview, with an adaptive barrier;
     # "draft", "draft_far": "duals" and "duals_far" stopped at a small positive barrier (a full-grid draft, handed
-    # over as a second preview); "refine": the full grid from a draft's state, on to the optimum
+    # over as a second preview); "refine": the full grid from a draft's state, on to the optimum; "from_coarse":
+    # the full grid from a coarse preview's state, resampled (the second way of a re-solve's race)
     warm: str = ""
     # the grid's solution only starts another grid (a cold solve's coarse grid): solved to IPOPT's tight tolerance,
     # so that the next grid starts where it always did; every other grid's solution is a result (nlp.TOL)
