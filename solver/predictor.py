@@ -87,7 +87,7 @@ class Predictor:
         state, model = getattr(result, "state", None), self._last_model
         if not isinstance(state, SolverState) or model is None or state.full.layout != layout(model).key:
             return
-        for warm in ("duals", "draft", "refine", ""):             # "": the race's second way (_Race)
+        for warm in ("duals", "draft", "refine", "from_coarse"):  # "from_coarse": the race's second way (_Race)
             nlp_for(model, state.full.spec.but(warm=warm))
         if state.coarse is not None:
             nlp_for(model, state.coarse.spec.but(warm="preview"))
