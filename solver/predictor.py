@@ -427,7 +427,7 @@ CONCURRENT_PREVIEW = True
 # control points, and its multipliers resampled onto the full grid (state.resampled), at a cold solve's first
 # barrier ("from_coarse", ocp/nlp.py). The heavy tasks' drafts take 190-200 iterations where that takes 50-60
 # (500 N pull, end +5 cm and load +20 %: 4.50 and 4.42 s -> 2.30 and 3.51 s with the control points alone, 60-80
-# iterations; with the multipliers too 54 and 50 iterations, docs/performance.md). COARSE_SHARE: a coarse
+# iterations; with the multipliers too 53 and 49 iterations, docs/performance.md). COARSE_SHARE: a coarse
 # iteration's cost in full-grid iterations, the race's clock for the preview that precedes the second way.
 RACE_AFTER = 40
 COARSE_SHARE = 1 / 3

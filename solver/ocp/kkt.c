@@ -200,7 +200,7 @@ typedef struct {
     int *rstart, *rcols;                    /* group g's support: rcols[rstart[g] .. rstart[g + 1]) */
     int *cp_r;                              /* coupling entry -> position of its G index in its group's support */
     int max_s, max_r, max_grp_rows;
-    double *S, *factors, *inv, *invT;       /* S: nG x nG; the blocks' factors, inverses, inverses by column */
+    double *S, *factors, *inv;              /* S: nG x nG; the blocks' factors, and inverses by column */
     int *Sperm, *perm;
     signed char *Skind, *kind;
     double *Y, *YT, *U, *work, *xg;         /* block work: Y (s x r) and its transpose, U (r x r) */
@@ -219,7 +219,7 @@ static void kkt_free(Kkt *k) {
     if (!k) return;
     void *ptrs[] = {k->gidx, k->blk, k->bpos, k->bstart, k->bmem, k->foff, k->poff, k->gg_e, k->gg_a, k->gg_b,
                     k->ll_e, k->ll_off, k->ll_offT, k->cp_e, k->cp_u, k->cp_g, k->cv, k->ustart, k->grp_start,
-                    k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->inv, k->invT, k->Sperm, k->perm,
+                    k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->inv, k->Sperm, k->perm,
                     k->Skind, k->kind, k->Y, k->YT, k->U, k->work, k->xg, k->Ad, k->Yd, k->low, k->two, k->Scopy};
     for (size_t i = 0; i < sizeof ptrs / sizeof *ptrs; ++i) free(ptrs[i]);
     free(k);
@@ -430,7 +430,7 @@ static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
     if (ordered != 0) { kkt_free(k); return ordered; }
     ALLOC(k->S, (size_t)nG * nG); ALLOC(k->Scopy, (size_t)nG * nG);
     ALLOC(k->Sperm, nG + 1); ALLOC(k->Skind, nG + 1);
-    ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->inv, k->foff[nb] + 1); ALLOC(k->invT, k->foff[nb] + 1);
+    ALLOC(k->factors, k->foff[nb] + 1); ALLOC(k->inv, k->foff[nb] + 1);
     ALLOC(k->perm, k->poff[nb] + 1); ALLOC(k->kind, k->poff[nb] + 1);
     ALLOC(k->Y, (size_t)max_rows * max_r + 1); ALLOC(k->YT, (size_t)max_rows * max_r + 1);
     ALLOC(k->Ad, (size_t)max_rows * max_r + 1); ALLOC(k->Yd, (size_t)max_rows * max_r + 1);
@@ -633,13 +633,13 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
     }
     for (int b = 0; b < k->nb; ++b) {                        /* each block factorised, then inverted (s <= 64) */
         int s = k->bstart[b + 1] - k->bstart[b];
-        double *F = k->factors + k->foff[b], *M = k->inv + k->foff[b], *MT = k->invT + k->foff[b];
+        double *F = k->factors + k->foff[b], *M = k->inv + k->foff[b];     /* M: K_b^-1, column l at l * s */
         if (ldl_bk(F, s, k->perm + k->poff[b], k->kind + k->poff[b], pos, neg)) { singular = 1; continue; }
         for (int l = 0; l < s; ++l) {
             double col[MAX_BLOCK];
             for (int m = 0; m < s; ++m) col[m] = m == l;
             ldl_solve(F, s, k->perm + k->poff[b], k->kind + k->poff[b], col, k->work);
-            for (int m = 0; m < s; ++m) M[m * s + l] = MT[l * s + m] = col[m];
+            memcpy(M + (size_t)l * s, col, sizeof(double) * (size_t)s);
         }
     }
     if (singular) return ERR_SINGULAR;
@@ -663,8 +663,8 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
             int b = k->grp_blocks[t], s = k->bstart[b + 1] - k->bstart[b];
             double *Y = k->Y, *YT = k->YT;
             /* Y = K_b^-1 C = M C over C's nonzeros, built by columns (YT, contiguous in both YT and M's column),
-               then transposed: the same sums in the same order */
-            const double *MT = k->invT + k->foff[b];
+               then transposed */
+            const double *MT = k->inv + k->foff[b];
             memset(YT, 0, sizeof(double) * (size_t)s * r);
             for (int l = 0; l < s; ++l) {
                 int u = k->bmem[k->bstart[b] + l];
@@ -741,10 +741,10 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
 }
 
 /* x := K^-1 x */
-static void apply(const double *M, int s, const double *in, double *out) {
+static void apply(const double *M, int s, const double *in, double *out) {    /* M by column, as factorise keeps it */
     for (int m = 0; m < s; ++m) {
         double v = 0.0;
-        for (int l = 0; l < s; ++l) v += M[m * s + l] * in[l];
+        for (int l = 0; l < s; ++l) v += M[l * s + m] * in[l];
         out[m] = v;
     }
 }

@@ -57,8 +57,8 @@ FAR_MU = 0.1            # ... from a start far beyond the torque limits: a cold 
 #
 # "from_coarse": the full grid from a coarse grid's end state (state.resampled: its multipliers interpolated in
 # time and scaled by the samples' weights) at a cold solve's first barrier: the second way of a re-solve's race
-# (predictor._Race), from the preview. The 500 N pull's end +5 cm and load +20 % took 54 and 50 iterations that way
-# against 61 and 81 from the preview's control points alone, to the same optima; as the start of a cold solve's full
+# (predictor._Race), from the preview. The 500 N pull's end +5 cm and load +20 % took 53 and 49 iterations that way
+# against 60 and 80 from the preview's control points alone, to the same optima; as the start of a cold solve's full
 # grid it lost on other tasks (docs/performance.md), where the race keeps the draft's way
 DRAFT = {"draft", "draft_far"}
 DRAFT_MU = 1e-3
