@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Postures for hand targets within the joint limits: the reach check, and start guesses for prediction.
 
-Positions in m (root frame), angles in rad. closest_reach uses the exact Jacobian of kinematics.py with scipy's
-bounded trust-region least squares; holding_posture solves a small IPOPT problem with the same inverse dynamics
-as the predictor.
+Positions in m (root frame), angles in rad. closest_reach uses the exact Jacobian of kinematics.py: a few damped
+least-squares steps where they put the grip on the target, else scipy's bounded trust-region least squares;
+holding_posture solves a small IPOPT problem with the same inverse dynamics as the predictor.
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import numpy as np
 
 from .dynamics import LOAD_PARAMS, inverse_dynamics_sx
 from .cache import SolverPool, cached
-from .kinematics import end_effector_position, frames_sx, jacobian
+from .kinematics import end_effector_position, frames_sx, grip_and_jacobian, jacobian
 from .ocp import compiled
 from .model import Model
 from .params import layout, symbolic, values
@@ -42,6 +42,49 @@ def _solve(model: Model, target: np.ndarray, start: np.ndarray, reg: float, q_re
                          max_nfev=200).x
 
 
+def _onto(model: Model, target: np.ndarray, start: np.ndarray) -> tuple[float, np.ndarray]:
+    """(grip-to-target distance in m, posture): a posture within the joint limits near `start` with the grip on
+    `target` (m, root frame), where a few
+    steps find one: a projected Levenberg-Marquardt on the exact Jacobian (joints at a limit that the gradient
+    pushes beyond it held there, each step clipped into the limits and kept only where it brings the grip closer).
+    Ends with the grip within REACH_DISTANCE of the target, or at the step limit or where no step gets closer
+    (the caller then asks _solve). A path's next sample, or a target near a start posture, takes 3-10 steps in
+    numpy where _solve imports scipy.optimize (0.25-0.45 s) and takes 10-30 ms (docs/performance.md)."""
+    lo, hi = model.lower, model.upper
+    q = np.clip(start, lo, hi)
+    p, J = grip_and_jacobian(model, q)
+    r = p - target
+    cost = float(r @ r)
+    scale = max(float(np.max(np.sum(J * J, axis=0))), 1e-12)     # Levenberg's damping relative to this
+    damping = 1e-6
+    for _ in range(REACH_STEPS):
+        if cost <= REACH_DISTANCE ** 2:
+            break
+        g = J.T @ r
+        free = ~(((q <= lo) & (g > 0)) | ((q >= hi) & (g < 0)))
+        A = J[:, free]
+        while True:
+            # the damped least-squares step on the free joints, through the 3 x 3 system (3 residuals)
+            step = np.zeros_like(q)
+            step[free] = -A.T @ np.linalg.solve(A @ A.T + damping * scale * np.eye(3), r)
+            q_new = np.clip(q + step, lo, hi)
+            p, J_new = grip_and_jacobian(model, q_new)
+            r_new = p - target
+            cost_new = float(r_new @ r_new)
+            if cost_new < cost:
+                break
+            damping *= 10.0
+            if damping > 1e2:
+                return float(np.sqrt(cost)), q        # no step gets closer: _solve decides
+        q, r, J, cost = q_new, r_new, J_new, cost_new
+        damping = max(damping / 10.0, 1e-9)
+    return float(np.sqrt(cost)), q
+
+
+REACH_STEPS = 25           # _onto's steps at most
+REACH_DISTANCE = 1e-10     # m: _onto's grip this close to its target is on it
+
+
 def _starts(model: Model) -> list[np.ndarray]:
     """A few spread-out starting postures: neutral, trunk flexed, arm forward, arm raised."""
     mid = np.clip(model.neutral, model.lower, model.upper)
@@ -52,8 +95,14 @@ def _starts(model: Model) -> list[np.ndarray]:
 
 
 def closest_reach(model: Model, target: Sequence[float], starts: Sequence[np.ndarray] = ()) -> tuple[float, np.ndarray]:
-    """The smallest grip-to-target distance (m) found within the joint limits, and that posture."""
+    """The smallest grip-to-target distance (m) found within the joint limits, and that posture: from `starts`,
+    then from a few spread-out postures, first by _onto's steps (a posture on the target ends the search), then,
+    where none gets there (a target out of reach or at its edge), by scipy's bounded least squares from each."""
     target = np.asarray(target, float)
+    for s in list(starts) + _starts(model):            # a few steps from one of them usually get there
+        d, q = _onto(model, target, s)
+        if d <= REACH_DISTANCE:
+            return d, q
     best = (np.inf, model.neutral)
     for s in list(starts) + _starts(model):
         q = _solve(model, target, s, 0.0, model.neutral)

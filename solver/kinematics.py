@@ -17,7 +17,7 @@ from .params import View, layout, symbolic, values
 
 __all__ = [
     "dh_transform", "frames_sx", "forward_kinematics", "point_position", "jacobian", "end_effector_position",
-    "as_joint_array", "joint_centres", "link_motions",
+    "as_joint_array", "joint_centres", "link_motions", "grip_and_jacobian",
 ]
 
 
@@ -157,3 +157,10 @@ def jacobian(model: Model, q: Any, link: int, point: Any = (0.0, 0.0, 0.0)) -> n
 def end_effector_position(model: Model, q: Any) -> np.ndarray:
     """Root-frame position (m) of the model's grip point: (3,) or (samples, 3)."""
     return point_position(model, q, model.n_dof, model.end_effector)
+
+
+def grip_and_jacobian(model: Model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The grip point's root-frame position (m) and its 3 x n positional Jacobian (m/rad) at one posture q (n,),
+    from one evaluation (the reach check's residual and Jacobian)."""
+    p, J = _point_function(model, model.n_dof)(q, model.end_effector, values(model))
+    return np.array(p).ravel(), np.array(J)[:3]

@@ -4,6 +4,8 @@ independent recomputations from the result's own arrays."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import casadi as ca
@@ -257,6 +259,55 @@ def test_unreachable_target_fails_at_once_with_the_distance(model):
                                                 {"time": 1.0, "position": [1.5, 0.3, 0.3]}]))
     with pytest.raises(UnreachableError, match=r"waypoint 1 \(t = 1 s\): target .* is out of reach by 0\.\d+ m"):
         predict(task, model)
+
+
+def test_the_reach_check_puts_the_grip_on_reachable_targets_without_importing_scipy_optimize():
+    """A cold start's reach check and start guess, in a fresh process: every target of an example and of a path
+    (a target at every sample) is reached by a few damped least-squares steps, within the joint limits and on the
+    target to 1e-10 m, and scipy.optimize (a 0.25-0.45 s import) is never loaded."""
+    code = r"""
+import json, sys
+import numpy as np
+from solver.bind import bind
+from solver.bspline import BSpline
+from solver.kinematics import end_effector_position
+from solver.ocp.guess import cold_start
+from solver.task import Task
+curl = json.load(open("solver/examples/biceps_curl_1kg.json"))
+path = dict(curl, duration=3.0, waypoints=[{"time": 0.0, "position": [0.30, -0.10, 0.25]},
+            {"time": 3.0, "position": [0.45, 0.15, 0.45]}],
+            path={"times": [0.0, 1.5, 3.0], "points": [[0.30, -0.10, 0.25], [0.42, 0.0, 0.40], [0.45, 0.15, 0.45]],
+                  "tolerance": 0.005})
+for d in (curl, path):
+    task = Task.from_dict(d)
+    b = bind(task)
+    cold_start(b, BSpline(task.duration, task.options.control_points))
+    m = b.model
+    off = max(float(np.linalg.norm(end_effector_position(m, q) - p)) for q, p in zip(b.reach, b.targets.points))
+    inside = all(np.all(q >= m.lower) and np.all(q <= m.upper) for q in b.reach)
+    print(json.dumps({"targets": len(b.reach), "off": off, "inside": inside}))
+print(json.dumps({"scipy.optimize": "scipy.optimize" in sys.modules}))
+"""
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    lines = [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
+    assert [line["targets"] for line in lines[:2]][1] > 50                 # the path: a target at every sample
+    for line in lines[:2]:
+        assert line["inside"] and line["off"] <= 1e-10
+    assert lines[2] == {"scipy.optimize": False}
+
+
+def test_a_target_out_of_reach_gets_the_closest_distance_of_the_bounded_least_squares(model):
+    """Where the damped steps cannot put the grip on a target, closest_reach searches as before, by scipy's bounded
+    least squares from every start: the same closest distance."""
+    from solver.ik import _solve, _starts, closest_reach
+
+    for target in ((1.5, 0.3, 0.3), (-0.3, -0.7, -0.3)):
+        d, q = closest_reach(model, target)
+        alone = min(float(np.linalg.norm(end_effector_position(model, _solve(model, np.array(target), s, 0.0,
+                                                                               model.neutral)) - target))
+                    for s in _starts(model))
+        assert d > 0.05 and d == pytest.approx(alone, abs=1e-9)
+        assert np.linalg.norm(end_effector_position(model, q) - target) == pytest.approx(d)
 
 
 def test_progress_can_stop_the_solve(model):
