@@ -99,13 +99,20 @@ def compiler() -> tuple[str, str] | None:
 
 def library(name: str, recipe: str, cc: tuple[str, str]) -> Path:
     """Where kernel `name` derived from `recipe` and compiled by `cc` lives in the cache."""
+    ext = ".dll" if sys.platform == "win32" else ".dylib" if sys.platform == "darwin" else ".so"
+    return cache_dir() / f"{name}-{_digest(name, recipe, cc[1])}{ext}"
+
+
+@functools.lru_cache(maxsize=256)
+def _digest(name: str, recipe: str, compiler_version: str) -> str:
+    """The content key of a kernel's library: hashed once per process and recipe (a holding solve looks its three
+    kernels up at each of a path's 77 samples: 60 ms of hashing before)."""
     h = hashlib.sha256()
-    for part in (name, recipe, _DERIVATION, ca.__version__, cc[1], " ".join(FLAGS), sys.platform,
+    for part in (name, recipe, _DERIVATION, ca.__version__, compiler_version, " ".join(FLAGS), sys.platform,
                  platform.machine()):
         h.update(part.encode())
         h.update(b"\0")
-    ext = ".dll" if sys.platform == "win32" else ".dylib" if sys.platform == "darwin" else ".so"
-    return cache_dir() / f"{name}-{h.hexdigest()[:32]}{ext}"
+    return h.hexdigest()[:32]
 
 
 def available(name: str, recipe: str) -> bool:
