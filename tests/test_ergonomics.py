@@ -347,3 +347,29 @@ def test_fatigue_over_a_shift_is_the_three_compartment_model_cycle_after_cycle()
     assert lowest[2] < lowest[1] < 1.0                         # the heavier load tires more
     with pytest.raises(ErgonomicsError, match="target load"):
         fatigue_over_shift(times, np.where(times[:, None] > 1, np.nan, fraction), regions, 6.0, 8.0, data, dt)
+
+
+def test_the_rest_between_cycles_is_the_exact_matrix_exponential_without_scipy():
+    """rest_transition's closed form is expm(A t) of the three-compartment model at rest (to 1e-13), where the
+    recovery rate equals the active units' decay rate too (the exponentials' quotient at its limit) and without
+    fatigue; an assessment's shift of fatigue runs without importing scipy.linalg (40-70 ms)."""
+    from scipy.linalg import expm
+    from solver.ergonomics.endurance import rest_transition
+    LR = 0.012
+    F = np.array([0.0, 0.0097, 0.02, 0.00912, 0.05])
+    R = np.array([0.005, 0.0009, LR + 0.02, 0.00091, 1e-9])
+    for t in (0.0, 1.0, 8.0, 600.0):
+        got = rest_transition(F, R, LR, t)
+        for f, r, M in zip(F, R, got):
+            assert np.allclose(M, expm(np.array([[-LR - f, 0, 0], [LR, 0, r], [f, 0, -r]]) * t), rtol=0, atol=1e-13)
+        assert np.allclose(got.sum(axis=1), 1.0, rtol=0, atol=1e-14)           # no motor units lost or made
+    code = r"""
+import sys
+import numpy as np
+from solver.ergonomics import fatigue_over_shift
+t = np.linspace(0.0, 2.0, 51)
+fatigue_over_shift(t, np.column_stack([0.3 + 0.0 * t, 0.5 * t]), ["shoulder", "elbow"], 6.0, 8.0)
+print("scipy.linalg" in sys.modules)
+"""
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

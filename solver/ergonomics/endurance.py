@@ -151,6 +151,29 @@ def endurance_3cc_s(joint: str, fraction_mvc: float, dt: float = 0.01, limit_s: 
     return float(sustained_endurance_s(F, R, fraction_mvc, e["LD"], e["LR"], dt, limit_s)[0])
 
 
+def rest_transition(F: np.ndarray, R: np.ndarray, LR: float, t: float) -> np.ndarray:
+    """exp(A t) for the three-compartment model at rest (no target load), x = (MA, MR, MF), per joint:
+    A = [[-(LR + F), 0, 0], [LR, 0, R], [F, 0, -R]] (1/s), t in s; (joints, 3, 3). In closed form: MA decays at
+    a = LR + F, MF follows MF' = F MA - R MF, and MA + MR + MF stays (the columns sum to 1). Where R = a the
+    exponentials' difference quotient is its limit t e^(-a t); expm1 keeps it exact for R near a. Replaces
+    scipy.linalg.expm, whose import cost 40-70 ms of every assessment (docs/performance.md)."""
+    F, R = np.asarray(F, float), np.asarray(R, float)
+    a = LR + F
+    ea, er = np.exp(-a * t), np.exp(-R * t)
+    d = R - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # (e^(-a t) - e^(-R t)) / (R - a)
+        q = np.where(d != 0.0, -ea * np.expm1(-d * t) / d, t * ea)
+    out = np.zeros((F.size, 3, 3))
+    out[:, 0, 0] = ea                               # from MA
+    out[:, 2, 0] = F * q
+    out[:, 1, 0] = 1.0 - ea - F * q
+    out[:, 1, 1] = 1.0                              # from MR: resting units stay resting
+    out[:, 2, 2] = er                               # from MF: recovery into MR
+    out[:, 1, 2] = 1.0 - er
+    return out
+
+
 def fatigue_over_shift(times: np.ndarray, fraction: np.ndarray, regions: list[str], cycles_per_minute: float,
                        shift_hours: float, data: dict | None = None, dt: float = 0.04) -> dict:
     """The motion (fractions of MVC per sample and joint) repeated every 60 / cycles_per_minute s over the shift,
@@ -168,14 +191,12 @@ def fatigue_over_shift(times: np.ndarray, fraction: np.ndarray, regions: list[st
     work = _fraction(np.column_stack([np.interp(t_motion, times - times[0], np.minimum(fraction[:, j], 1.0))
                                       for j in range(fraction.shape[1])]), "target load")
     # the rest of each cycle (no target load) is linear: x' = A x with x = (MA, MR, MF), solved exactly
-    from scipy.linalg import expm
     LR = e["LR"]
-    rest_s = period - duration
-    rest = [expm(np.array([[-LR - f, 0.0, 0.0], [LR, 0.0, r], [f, 0.0, -r]]) * rest_s) for f, r in zip(F, R)]
+    rest = rest_transition(F, R, float(LR), period - duration)
     cycles = max(1, int(shift_hours * 3600.0 / period))
     n = fraction.shape[1]
     cycle = _cycle_function(len(t_motion), n, dt, float(e["LD"]), float(LR))
-    args = [ca.DM(work.T), ca.DM(F), ca.DM(R), ca.DM(np.array([M.ravel() for M in rest]))]
+    args = [ca.DM(work.T), ca.DM(F), ca.DM(R), ca.DM(rest.reshape(len(F), 9))]
     state, lowest, previous = [ca.DM(np.zeros(n)), ca.DM(np.ones(n)), ca.DM(np.zeros(n))], np.ones(n), None
     done = 0
     for done in range(1, cycles + 1):
