@@ -138,7 +138,7 @@ class Condensed:
         nlp, pt, N, m, nw = self.pt.nlp, self.pt, self.N, self.m, self.pt.nlp.nw
         from solver.dynamics import LOAD_PARAMS
         k, nl, nt = nlp.kernels, nlp.nl, nlp.nt
-        w = (nlp.sample_map @ pt.x).reshape(N, nw).T
+        w = np.array(nlp.sample_map @ ca.DM(pt.x)).reshape(N, nw).T
         loads = pt.params[:LOAD_PARAMS * nl].reshape(nl, LOAD_PARAMS).T      # nlp.parameters()'s layout
         body = pt.params[LOAD_PARAMS * nl + 4 * nt:LOAD_PARAMS * nl + 4 * nt + nlp.n_body]
         mu = pt.lam_g[:m * N].reshape(N, m).T

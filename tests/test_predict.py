@@ -264,7 +264,8 @@ def test_unreachable_target_fails_at_once_with_the_distance(model):
 def test_the_reach_check_puts_the_grip_on_reachable_targets_without_importing_scipy_optimize():
     """A cold start's reach check and start guess, in a fresh process: every target of an example and of a path
     (a target at every sample) is reached by a few damped least-squares steps, within the joint limits and on the
-    target to 1e-10 m, and scipy.optimize (a 0.25-0.45 s import) is never loaded."""
+    target to 1e-10 m, and scipy.optimize (a 0.25-0.45 s import) is never loaded; nor is any of scipy by a whole
+    prediction with its assessment (scipy.sparse's and scipy.linalg's imports took 45-50 and 40-70 ms)."""
     code = r"""
 import json, sys
 import numpy as np
@@ -287,13 +288,18 @@ for d in (curl, path):
     inside = all(np.all(q >= m.lower) and np.all(q <= m.upper) for q in b.reach)
     print(json.dumps({"targets": len(b.reach), "off": off, "inside": inside}))
 print(json.dumps({"scipy.optimize": "scipy.optimize" in sys.modules}))
-"""
+from solver.predictor import predict
+r = predict(Task.from_dict(SMALL))
+print(json.dumps({"success": r.success, "assessed": "ergonomics" in r.data,
+                  "scipy": sorted(m for m in sys.modules if m.split(".")[0] == "scipy")}))
+""".replace("SMALL", repr(small_task(time_step=0.1)))
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     lines = [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
     assert [line["targets"] for line in lines[:2]][1] > 50                 # the path: a target at every sample
     for line in lines[:2]:
         assert line["inside"] and line["off"] <= 1e-10
     assert lines[2] == {"scipy.optimize": False}
+    assert lines[3] == {"success": True, "assessed": True, "scipy": []}
 
 
 def test_a_target_out_of_reach_gets_the_closest_distance_of_the_bounded_least_squares(model):

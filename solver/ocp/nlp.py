@@ -26,7 +26,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sps
 
 from ..bspline import BSpline
 from ..cache import SolverPool, cached
@@ -112,13 +111,28 @@ def nlp_for(model: Model, spec: ProblemSpec) -> NLP:
                   lambda: NLP(model, spec, found, kkt))
 
 
-def _dm(a: sps.spmatrix | np.ndarray) -> ca.DM:
-    """A sparse CasADi DM from a scipy sparse (or dense) matrix."""
-    m = sps.csc_matrix(a)
-    m.eliminate_zeros()
-    m.sort_indices()
-    sp = ca.Sparsity(m.shape[0], m.shape[1], m.indptr.tolist(), m.indices.tolist())
-    return ca.DM(sp, m.data.tolist())
+def _sparse(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, shape: tuple[int, int]) -> ca.DM:
+    """A sparse CasADi DM with vals at (rows, cols), repeated entries summed and zeros dropped (what scipy's
+    csc_matrix made before: the same sparsity and values, without scipy.sparse's 45-50 ms import)."""
+    rows, cols = np.asarray(rows, np.int64).ravel(), np.asarray(cols, np.int64).ravel()
+    if rows.size == 0:
+        return ca.DM(ca.Sparsity(shape[0], shape[1]))
+    vals = np.broadcast_to(np.asarray(vals, float), rows.shape)
+    key = cols * shape[0] + rows                                        # column-major: CSC order
+    order = np.argsort(key, kind="stable")
+    key, vals = key[order], vals[order]
+    start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    key, vals = key[start], np.add.reduceat(vals, start)
+    keep = vals != 0.0
+    key, vals = key[keep], vals[keep]
+    colind = np.searchsorted(key // shape[0], np.arange(shape[1] + 1))
+    return ca.DM(ca.Sparsity(shape[0], shape[1], colind.tolist(), (key % shape[0]).tolist()), vals.tolist())
+
+
+def _dense_rows(a: np.ndarray) -> ca.DM:
+    """A sparse CasADi DM of a dense array's nonzeros."""
+    r, c = np.nonzero(a)
+    return _sparse(r, c, a[r, c], a.shape)
 
 
 def _support(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -219,17 +233,17 @@ class NLP:
             c = self.nP + np.arange(N)[:, None] * ny + np.arange(ny)[None, :]
             parts.append((r.ravel(), c.ravel(), np.ones(N * ny)))
         rows, cols, vals = (np.concatenate(z) for z in zip(*parts))
-        self.sample_map = sps.csc_matrix((vals, (rows, cols)), shape=(nw * N, nx))   # all w stacked
+        self.sample_map = _sparse(rows, cols, vals, (nw * N, nx))                    # all w stacked
         # each sample's SUPPORT control points (the first of them) and the basis on them (node_hess)
         self.first_cp, self.sample_basis = _support(B)
         qr, qc, qv = spline_rows(B[0], np.arange(N)[:, None] * n + np.arange(n)[None, :])
-        self.q_map = sps.csc_matrix((qv, (qr, qc)), shape=(n * N, nx))               # q at every sample
+        self.q_map = _sparse(qr, qc, qv, (n * N, nx))                               # q at every sample
         if self.nt:
             Bt = self.spline.basis(np.asarray(spec.target_times), 0)
             tr, tc, tv = spline_rows(Bt, np.arange(self.nt)[:, None] * n + np.arange(n)[None, :])
-            self.target_q_map = sps.csc_matrix((tv, (tr, tc)), shape=(n * self.nt, nx))
+            self.target_q_map = _sparse(tr, tc, tv, (n * self.nt, nx))
         else:
-            self.target_q_map = sps.csc_matrix((0, nx))
+            self.target_q_map = ca.DM(0, nx)
         rest = []
         if spec.rest:
             for j in range(n):
@@ -237,7 +251,7 @@ class NLP:
                     row = np.zeros(nx)
                     row[j * ncp + a], row[j * ncp + b] = -1.0, 1.0
                     rest.append(row)
-        self.rest_map = sps.csc_matrix(np.array(rest).reshape(-1, nx))
+        self.rest_map = _dense_rows(np.array(rest).reshape(-1, nx))
 
     def _on_samples(self, hessians: ca.MX) -> ca.MX:
         """node_hess's blocks side by side from the Hessians in w side by side (node_hess_w's, in the VM): the
@@ -264,7 +278,7 @@ class NLP:
         if not on_cps[:k].all():
             raise AssertionError("node_hess's blocks must list their control point part first")
         groups, group = np.unique(first_cp, return_inverse=True)       # samples on the same control points
-        summed = nz[:k, :] @ _dm(sps.csc_matrix((np.ones(N), (np.arange(N), group)), shape=(N, len(groups))))
+        summed = nz[:k, :] @ _sparse(np.arange(N), group, 1.0, (N, len(groups)))
 
         def cp(i: np.ndarray, first: np.ndarray) -> np.ndarray:
             """x's index of a block's control point variable i, its control points starting at `first`"""
@@ -284,8 +298,8 @@ class NLP:
         pairs, slot = np.unique(C * self.nx + R, return_inverse=True)        # column-major: CSC order
         colind = np.searchsorted(pairs // self.nx, np.arange(self.nx + 1))
         sparsity = ca.Sparsity(self.nx, self.nx, colind.tolist(), (pairs % self.nx).tolist())
-        scatter = sps.csc_matrix((np.ones(len(slot)), (slot, np.arange(len(slot)))), shape=(len(pairs), len(slot)))
-        return ca.MX(sparsity, _dm(scatter) @ ca.vertcat(ca.vec(summed), ca.vec(nz[k:, :])))
+        scatter = _sparse(slot, np.arange(len(slot)), 1.0, (len(pairs), len(slot)))
+        return ca.MX(sparsity, scatter @ ca.vertcat(ca.vec(summed), ca.vec(nz[k:, :])))
 
     def parameters(self, model: Model, load_p: np.ndarray, targets: np.ndarray, tolerances: np.ndarray) -> np.ndarray:
         """p for a solve: loads (10, loads), target points (targets, 3) with their tolerances (m), the body and its
@@ -300,8 +314,7 @@ class NLP:
         par = ("thread", THREADS) if THREADS > 1 else ()
         # the hand-target kernels too where a path puts a target at every sample (a few waypoints: serial)
         par_t = par if nt >= PARALLEL_TARGETS else ()
-        sample_map, target_q_map = _dm(self.sample_map), _dm(self.target_q_map)
-        q_map, rest_map = _dm(self.q_map), _dm(self.rest_map)
+        sample_map, target_q_map, q_map, rest_map = self.sample_map, self.target_q_map, self.q_map, self.rest_map
         X = ca.MX.sym("x", self.nx)
         p = ca.MX.sym("p", self.n_params)
         n_loads, n_targets = LOAD_PARAMS * self.nl, 4 * nt
@@ -461,7 +474,7 @@ class NLP:
             return P.T.ravel()
         n, N = self.n, self.N
         x = np.r_[P.T.ravel(), np.zeros(self.ny * N)]
-        Z = (self.sample_map @ x).reshape(N, 3 * n + self.ny).T
+        Z = np.array(self.sample_map @ ca.DM(x)).reshape(N, 3 * n + self.ny).T
         tau = np.array(self.kernels.tau.map(N)(Z, loads, body))
         power = tau * Z[n:2 * n]
         Y = np.vstack([np.maximum(tau, 0), np.maximum(-tau, 0), np.maximum(power, 0), np.maximum(-power, 0)])
