@@ -359,8 +359,10 @@ class Predictor:
                     coarse_done.set()
                 if race is None or done is None:
                     return
-                race.go.wait()
-                clock = max(RACE_AFTER, int(np.ceil(phase_iterations["coarse"] * COARSE_SHARE)))
+                binds = not own_coarse                 # the old motion exceeds a torque limit under the new task
+                if not binds:
+                    race.go.wait()
+                clock = race_start(phase_iterations["coarse"], binds)
                 if self._cancel.is_set() or race.beaten("preview", clock):
                     race.end("preview", clock, False)
                     return
@@ -423,7 +425,8 @@ def _converged(stats: dict) -> bool:
 # take turns, and the VM's kernels use every core already). docs/performance.md has the figures.
 CONCURRENT_PREVIEW = True
 # ... and that thread then races the draft to the motion: once the draft has run RACE_AFTER full-grid iterations
-# (about all that a light task's draft and refinement take), the full grid from the preview's end state: its
+# (about all that a light task's draft and refinement take), or at once where a torque limit binds (race_start),
+# the full grid from the preview's end state: its
 # control points, and its multipliers resampled onto the full grid (state.resampled), at a cold solve's first
 # barrier ("from_coarse", ocp/nlp.py). The heavy tasks' drafts take 190-200 iterations where that takes 50-60
 # (500 N pull, end +5 cm and load +20 %: 4.50 and 4.42 s -> 2.30 and 3.51 s with the control points alone, 60-80
@@ -433,10 +436,20 @@ RACE_AFTER = 40
 COARSE_SHARE = 1 / 3
 
 
+def race_start(coarse_iterations: int, binds: bool) -> int:
+    """The race's clock where the preview's way starts: after the preview, at once where a torque limit binds
+    (the old motion under the new task exceeds one), its clock then the preview's iterations in full-grid ones;
+    elsewhere once the draft has run RACE_AFTER iterations. Where a limit binds the drafts run long (54-206 full-grid
+    iterations on the heavy examples' changes): started at once, the preview's way ends sooner where it wins (500 N
+    pull, end +5 cm and load +20 %), with the same winners and motions (docs/performance.md)."""
+    share = int(np.ceil(coarse_iterations * COARSE_SHARE))
+    return share if binds else max(RACE_AFTER, share)
+
+
 class _Race:
     """Two ways to one motion, decided by iteration counts, not by which thread finishes first, so that the motion
     does not depend on the machine's load. Each way's clock counts its full-grid iterations; the preview's way
-    starts at RACE_AFTER, or later by its coarse iterations (COARSE_SHARE). The way that converges at the smaller
+    starts at race_start's clock. The way that converges at the smaller
     clock wins, the draft's on a tie or where neither converges; a way stops once the other has converged at a
     clock it has reached (a way that ends without converging ends at infinity)."""
 
