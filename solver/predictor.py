@@ -359,10 +359,11 @@ class Predictor:
                     coarse_done.set()
                 if race is None or done is None:
                     return
-                binds = not own_coarse                 # the old motion exceeds a torque limit under the new task
-                if not binds:
+                # the old motion exceeds a torque limit under the new task, and the preview went far
+                far = not own_coarse and phase_iterations["coarse"] >= FAR_PREVIEW
+                if not far:
                     race.go.wait()
-                clock = race_start(phase_iterations["coarse"], binds)
+                clock = race_start(phase_iterations["coarse"], far)
                 if self._cancel.is_set() or race.beaten("preview", clock):
                     race.end("preview", clock, False)
                     return
@@ -425,7 +426,7 @@ def _converged(stats: dict) -> bool:
 # take turns, and the VM's kernels use every core already). docs/performance.md has the figures.
 CONCURRENT_PREVIEW = True
 # ... and that thread then races the draft to the motion: once the draft has run RACE_AFTER full-grid iterations
-# (about all that a light task's draft and refinement take), or at once where a torque limit binds (race_start),
+# (about all that a light task's draft and refinement take), or at once where the preview went far (race_start),
 # the full grid from the preview's end state: its
 # control points, and its multipliers resampled onto the full grid (state.resampled), at a cold solve's first
 # barrier ("from_coarse", ocp/nlp.py). The heavy tasks' drafts take 190-200 iterations where that takes 50-60
@@ -436,14 +437,20 @@ RACE_AFTER = 40
 COARSE_SHARE = 1 / 3
 
 
-def race_start(coarse_iterations: int, binds: bool) -> int:
-    """The race's clock where the preview's way starts: after the preview, at once where a torque limit binds
-    (the old motion under the new task exceeds one), its clock then the preview's iterations in full-grid ones;
-    elsewhere once the draft has run RACE_AFTER iterations. Where a limit binds the drafts run long (54-206 full-grid
-    iterations on the heavy examples' changes): started at once, the preview's way ends sooner where it wins (500 N
-    pull, end +5 cm and load +20 %), with the same winners and motions (docs/performance.md)."""
+FAR_PREVIEW = 50
+
+
+def race_start(coarse_iterations: int, far: bool) -> int:
+    """The race's clock where the preview's way starts: after the preview, at once where it went far (a torque
+    limit binds, and the preview took FAR_PREVIEW iterations or more: the change moved the optimum far, and the
+    draft from the old motion runs long), its clock then the preview's iterations in full-grid ones; elsewhere
+    once the draft has run RACE_AFTER iterations. The 500 N pull's end +5 cm and load +20 % (previews of 59 and 81
+    iterations) then end 0.15-0.45 s sooner on most runs, with the same winners and motions. Started at once
+    wherever a limit binds, the races the draft wins (the 25 kg curl's end +2 and +5 cm, previews of 40-41
+    iterations; the 500 N pull's end +2 cm, 23) took 10-40 % longer: the two ways slow each other on two cores
+    (docs/performance.md)."""
     share = int(np.ceil(coarse_iterations * COARSE_SHARE))
-    return share if binds else max(RACE_AFTER, share)
+    return share if far else max(RACE_AFTER, share)
 
 
 class _Race:

@@ -207,8 +207,8 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
     """A warm re-solve's second thread, after the coarse preview, races the draft to the motion from the preview's
     control points (predictor._Race). Three times the load: the preview's way wins. Whichever way is slowed down
     (a sleep in its progress events), the same way wins with the same motion, to the bit; the winner's clock is
-    the smaller, and the motion meets the task. The old motion exceeds a torque limit under the new load, so the
-    preview's way starts at once after the preview (predictor.race_start)."""
+    the smaller, and the motion meets the task. The old motion exceeds a torque limit under the new load: the
+    preview's way starts at once after a preview that went far (predictor.race_start)."""
     p, cold = _compiled_cold(kernel_cache, monkeypatch)
     heavy = copy.deepcopy(QUICK)
     heavy["loads"][0]["mass"] *= 3
@@ -223,7 +223,7 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
     assert all(r.solver["motion_from"] == "preview" for r in runs)
     for r in runs:
         its = r.solver["iterations_best_start"]
-        start = predictor.race_start(its["coarse"], True)          # a torque limit binds: at once after the preview
+        start = predictor.race_start(its["coarse"], its["coarse"] >= predictor.FAR_PREVIEW)   # a torque limit binds
         assert start + its["from_preview"] <= its["draft"] + its.get("full", 0)  # the loser: where it was stopped
         assert r.success and r.solver["warm_start"] == "draft"
         assert its["from_preview"] == runs[0].solver["iterations_best_start"]["from_preview"]   # the winner's
