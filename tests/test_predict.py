@@ -542,3 +542,25 @@ def test_prepare_warm_builds_ahead_what_a_warm_resolve_needs(model):
     before = cache.stats()["builds"]
     moved = p.predict(Task.from_dict(quick), warm_start=r, assessment=False, preview=lambda res: None)
     assert moved.success and cache.stats()["builds"] == before
+
+
+def test_the_nlps_sparse_maps_are_what_scipy_made():
+    """nlp._sparse builds a CasADi sparse matrix from coordinate lists as scipy's csc_matrix did (repeated entries
+    summed, zeros dropped, rows sorted in each column): the same sparsity and values, so the NLP's maps and every
+    product through them are unchanged."""
+    import scipy.sparse as sps
+    from solver.ocp.nlp import _dense_rows, _sparse
+    rng = np.random.default_rng(3)
+    rows, cols = rng.integers(0, 7, 60), rng.integers(0, 5, 60)
+    vals = rng.choice([0.0, 1.0, -2.5, 0.25], 60)
+    rows[:2], cols[:2], vals[:2] = 3, 4, (1.5, -1.5)                  # a repeated entry that sums to zero
+    ours = _sparse(rows, cols, vals, (7, 5))
+    ref = sps.csc_matrix((vals, (rows, cols)), shape=(7, 5))
+    ref.eliminate_zeros()
+    ref.sort_indices()
+    sp = ours.sparsity()
+    assert sp.colind() == ref.indptr.tolist() and sp.row() == ref.indices.tolist()
+    assert np.array(ours.nonzeros()).tolist() == ref.data.tolist()
+    dense = np.where(rng.random((4, 6)) < 0.4, rng.normal(size=(4, 6)), 0.0)
+    assert np.array_equal(np.array(_dense_rows(dense)), dense) and _dense_rows(dense).nnz() == np.count_nonzero(dense)
+    assert _sparse([], [], [], (0, 9)).shape == (0, 9)
