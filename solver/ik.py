@@ -42,14 +42,18 @@ def _solve(model: Model, target: np.ndarray, start: np.ndarray, reg: float, q_re
                          max_nfev=200).x
 
 
+REACH_STEPS = 25           # _onto's steps at most
+REACH_DISTANCE = 1e-10     # m: _onto's grip this close to its target is on it
+
+
 def _onto(model: Model, target: np.ndarray, start: np.ndarray) -> tuple[float, np.ndarray]:
     """(grip-to-target distance in m, posture): a posture within the joint limits near `start` with the grip on
-    `target` (m, root frame), where a few
-    steps find one: a projected Levenberg-Marquardt on the exact Jacobian (joints at a limit that the gradient
-    pushes beyond it held there, each step clipped into the limits and kept only where it brings the grip closer).
-    Ends with the grip within REACH_DISTANCE of the target, or at the step limit or where no step gets closer
-    (the caller then asks _solve). A path's next sample, or a target near a start posture, takes 3-10 steps in
-    numpy where _solve imports scipy.optimize (0.25-0.45 s) and takes 10-30 ms (docs/performance.md)."""
+    `target` (m, root frame), where a few steps find one: a projected Levenberg-Marquardt on the exact Jacobian
+    (joints at a limit that the gradient pushes beyond it held there, each step clipped into the limits and kept
+    only where it brings the grip closer). Ends with the grip within REACH_DISTANCE of the target, or after
+    REACH_STEPS steps, or where no step gets closer (the caller then asks _solve). A path's next sample, or a
+    target near a start posture, takes 3-10 steps in numpy where _solve imports scipy.optimize (0.25-0.45 s) and
+    takes 10-30 ms (docs/performance.md)."""
     lo, hi = model.lower, model.upper
     q = np.clip(start, lo, hi)
     p, J = grip_and_jacobian(model, q)
@@ -81,10 +85,6 @@ def _onto(model: Model, target: np.ndarray, start: np.ndarray) -> tuple[float, n
     return float(np.sqrt(cost)), q
 
 
-REACH_STEPS = 25           # _onto's steps at most
-REACH_DISTANCE = 1e-10     # m: _onto's grip this close to its target is on it
-
-
 def _starts(model: Model) -> list[np.ndarray]:
     """A few spread-out starting postures: neutral, trunk flexed, arm forward, arm raised."""
     mid = np.clip(model.neutral, model.lower, model.upper)
@@ -99,12 +99,13 @@ def closest_reach(model: Model, target: Sequence[float], starts: Sequence[np.nda
     then from a few spread-out postures, first by _onto's steps (a posture on the target ends the search), then,
     where none gets there (a target out of reach or at its edge), by scipy's bounded least squares from each."""
     target = np.asarray(target, float)
-    for s in list(starts) + _starts(model):            # a few steps from one of them usually get there
+    tries = list(starts) + _starts(model)
+    for s in tries:                                    # a few steps from one of them usually get there
         d, q = _onto(model, target, s)
         if d <= REACH_DISTANCE:
             return d, q
     best = (np.inf, model.neutral)
-    for s in list(starts) + _starts(model):
+    for s in tries:
         q = _solve(model, target, s, 0.0, model.neutral)
         d = float(np.linalg.norm(end_effector_position(model, q) - target))
         if d < best[0]:

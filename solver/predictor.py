@@ -359,11 +359,10 @@ class Predictor:
                     coarse_done.set()
                 if race is None or done is None:
                     return
-                # the old motion exceeds a torque limit under the new task, and the preview went far
-                far = not own_coarse and phase_iterations["coarse"] >= FAR_PREVIEW
-                if not far:
+                # own_coarse: the old motion keeps within every torque limit under the new task
+                clock, at_once = race_start(phase_iterations["coarse"], binds=not own_coarse)
+                if not at_once:
                     race.go.wait()
-                clock = race_start(phase_iterations["coarse"], far)
                 if self._cancel.is_set() or race.beaten("preview", clock):
                     race.end("preview", clock, False)
                     return
@@ -425,40 +424,40 @@ def _converged(stats: dict) -> bool:
 # both problems run on the structured linear solver and compiled kernels (one core each; MUMPS would make them
 # take turns, and the VM's kernels use every core already). docs/performance.md has the figures.
 CONCURRENT_PREVIEW = True
-# ... and that thread then races the draft to the motion: once the draft has run RACE_AFTER full-grid iterations
-# (about all that a light task's draft and refinement take), or at once where the preview went far (race_start),
-# the full grid from the preview's end state: its
-# control points, and its multipliers resampled onto the full grid (state.resampled), at a cold solve's first
+# ... and that thread then races the draft to the motion (race_start): the full grid from the preview's end state,
+# its control points and its multipliers resampled onto the full grid (state.resampled), at a cold solve's first
 # barrier ("from_coarse", ocp/nlp.py). The heavy tasks' drafts take 190-200 iterations where that takes 50-60
 # (500 N pull, end +5 cm and load +20 %: 4.50 and 4.42 s -> 2.30 and 3.51 s with the control points alone, 60-80
-# iterations; with the multipliers too 53 and 49 iterations, docs/performance.md). COARSE_SHARE: a coarse
-# iteration's cost in full-grid iterations, the race's clock for the preview that precedes the second way.
+# iterations; with the multipliers too 53 and 49 iterations, docs/performance.md). RACE_AFTER: the draft's
+# iterations before that way starts (about all that a light task's draft and refinement take); FAR_PREVIEW: a
+# preview's iterations from which it starts at once where a limit binds; COARSE_SHARE: a coarse iteration's cost
+# in full-grid iterations, the race's clock for the preview that precedes the second way.
 RACE_AFTER = 40
+FAR_PREVIEW = 50
 COARSE_SHARE = 1 / 3
 
 
-FAR_PREVIEW = 50
-
-
-def race_start(coarse_iterations: int, far: bool) -> int:
-    """The race's clock where the preview's way starts: after the preview, at once where it went far (a torque
-    limit binds, and the preview took FAR_PREVIEW iterations or more: the change moved the optimum far, and the
-    draft from the old motion runs long), its clock then the preview's iterations in full-grid ones; elsewhere
-    once the draft has run RACE_AFTER iterations. The 500 N pull's end +5 cm and load +20 % (previews of 59 and 81
-    iterations) then end 0.15-0.45 s sooner on most runs, with the same winners and motions. Started at once
-    wherever a limit binds, the races the draft wins (the 25 kg curl's end +2 and +5 cm, previews of 40-41
-    iterations; the 500 N pull's end +2 cm, 23) took 10-40 % longer: the two ways slow each other on two cores
-    (docs/performance.md)."""
+def race_start(coarse_iterations: int, binds: bool) -> tuple[int, bool]:
+    """(the race's clock where the preview's way starts, whether it starts at once after the preview). binds: the
+    old motion exceeds a torque limit under the new task. At once where the preview went far (a limit binds and
+    the preview took FAR_PREVIEW iterations or more: the change moved the optimum far, and the draft from the old
+    motion runs long), its clock then the preview's iterations in full-grid ones; elsewhere once the draft has run
+    RACE_AFTER iterations. The 500 N pull's end +5 cm and load +20 % (previews of 59 and 81 iterations) then end
+    0.15-0.45 s sooner on most runs, with the same winners and motions. Started at once wherever a limit binds, the
+    races the draft wins (the 25 kg curl's end +2 and +5 cm, previews of 40-41 iterations; the 500 N pull's end
+    +2 cm, 23) took 10-40 % longer: the two ways slow each other on two cores (docs/performance.md)."""
     share = int(np.ceil(coarse_iterations * COARSE_SHARE))
-    return share if far else max(RACE_AFTER, share)
+    if binds and coarse_iterations >= FAR_PREVIEW:
+        return share, True
+    return max(RACE_AFTER, share), False
 
 
 class _Race:
     """Two ways to one motion, decided by iteration counts, not by which thread finishes first, so that the motion
     does not depend on the machine's load. Each way's clock counts its full-grid iterations; the preview's way
-    starts at race_start's clock. The way that converges at the smaller
-    clock wins, the draft's on a tie or where neither converges; a way stops once the other has converged at a
-    clock it has reached (a way that ends without converging ends at infinity)."""
+    starts at race_start's clock. The way that converges at the smaller clock wins, the draft's on a tie or where
+    neither converges; a way stops once the other has converged at a clock it has reached (a way that ends
+    without converging ends at infinity)."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()

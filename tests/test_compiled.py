@@ -223,7 +223,7 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
     assert all(r.solver["motion_from"] == "preview" for r in runs)
     for r in runs:
         its = r.solver["iterations_best_start"]
-        start = predictor.race_start(its["coarse"], its["coarse"] >= predictor.FAR_PREVIEW)   # a torque limit binds
+        start, _ = predictor.race_start(its["coarse"], binds=True)    # the tripled load exceeds a torque limit
         assert start + its["from_preview"] <= its["draft"] + its.get("full", 0)  # the loser: where it was stopped
         assert r.success and r.solver["warm_start"] == "draft"
         assert its["from_preview"] == runs[0].solver["iterations_best_start"]["from_preview"]   # the winner's

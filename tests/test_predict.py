@@ -549,7 +549,7 @@ def test_the_nlps_sparse_maps_are_what_scipy_made():
     summed, zeros dropped, rows sorted in each column): the same sparsity and values, so the NLP's maps and every
     product through them are unchanged."""
     import scipy.sparse as sps
-    from solver.ocp.nlp import _dense_rows, _sparse
+    from solver.ocp.nlp import _sparse
     rng = np.random.default_rng(3)
     rows, cols = rng.integers(0, 7, 60), rng.integers(0, 5, 60)
     vals = rng.choice([0.0, 1.0, -2.5, 0.25], 60)
@@ -561,6 +561,4 @@ def test_the_nlps_sparse_maps_are_what_scipy_made():
     sp = ours.sparsity()
     assert sp.colind() == ref.indptr.tolist() and sp.row() == ref.indices.tolist()
     assert np.array(ours.nonzeros()).tolist() == ref.data.tolist()
-    dense = np.where(rng.random((4, 6)) < 0.4, rng.normal(size=(4, 6)), 0.0)
-    assert np.array_equal(np.array(_dense_rows(dense)), dense) and _dense_rows(dense).nnz() == np.count_nonzero(dense)
     assert _sparse([], [], [], (0, 9)).shape == (0, 9)

@@ -129,12 +129,6 @@ def _sparse(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, shape: tuple[i
     return ca.DM(ca.Sparsity(shape[0], shape[1], colind.tolist(), (key % shape[0]).tolist()), vals.tolist())
 
 
-def _dense_rows(a: np.ndarray) -> ca.DM:
-    """A sparse CasADi DM of a dense array's nonzeros."""
-    r, c = np.nonzero(a)
-    return _sparse(r, c, a[r, c], a.shape)
-
-
 def _support(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(the first of each time's SUPPORT control points, the basis on them side by side (rows, SUPPORT * times))
     from B (rows, times, control points): the spline's basis (and derivatives) at the times."""
@@ -244,14 +238,11 @@ class NLP:
             self.target_q_map = _sparse(tr, tc, tv, (n * self.nt, nx))
         else:
             self.target_q_map = ca.DM(0, nx)
-        rest = []
-        if spec.rest:
-            for j in range(n):
-                for a, b in ((0, 1), (ncp - 2, ncp - 1)):
-                    row = np.zeros(nx)
-                    row[j * ncp + a], row[j * ncp + b] = -1.0, 1.0
-                    rest.append(row)
-        self.rest_map = _dense_rows(np.array(rest).reshape(-1, nx))
+        # the rest ties: P[1] - P[0] and P[-1] - P[-2] of every joint, a row each
+        ties = [(j * ncp + a, j * ncp + b) for j in range(n) for a, b in ((0, 1), (ncp - 2, ncp - 1))] \
+            if spec.rest else []
+        self.rest_map = _sparse(np.repeat(np.arange(len(ties)), 2), np.ravel(ties), np.tile([-1.0, 1.0], len(ties)),
+                                (len(ties), nx))
 
     def _on_samples(self, hessians: ca.MX) -> ca.MX:
         """node_hess's blocks side by side from the Hessians in w side by side (node_hess_w's, in the VM): the
