@@ -3,9 +3,12 @@
 task (126 samples, the control points scaled with the duration), and a 3 s reach with waypoints only against the
 same reach following a continuous path (a target at every sample). Each in a fresh process, --repeat times,
 alternating; with --compare TREE the same in another checkout, in turn. Prints wall time, iterations and the
-time per sample and per iteration. The kernels follow SANTOS_KERNELS (solver/ocp/compiled.py).
+time per sample and per iteration. With --reaches K, only the path against the waypoints, over the 3 s reach and K
+others with its middle point moved about 2 cm (the path's iteration count swings widely with its start, so one reach is
+one draw). The kernels follow SANTOS_KERNELS (solver/ocp/compiled.py).
 
     python bench/bench_scaling.py [--repeat 2] [--compare TREE]
+    python bench/bench_scaling.py --reaches 8 [--compare TREE]
 Not a test: it prints figures; docs/performance.md records them.
 """
 from __future__ import annotations
@@ -34,6 +37,29 @@ print(json.dumps({"wall": dt, "iterations": r.solver["iterations"], "samples": l
 """
 
 
+# --reaches: the middle point of the 3 s reach moved by these offsets (m, root frame) for a family of reaches, so
+# that the path-against-waypoints figure is not one draw: the path's iteration count swings by a third with start
+# differences of 1e-5 rad (docs/performance.md, the seventh stop)
+REACH_OFFSETS = [(0.0, 0.0, -0.02), (0.0, 0.0, 0.02), (0.02, 0.0, 0.0), (-0.02, 0.0, 0.0), (0.0, 0.02, 0.0),
+                 (0.0, -0.02, 0.0), (0.01, 0.01, 0.01), (-0.01, -0.01, -0.01)]
+
+
+def reach_pair(offset: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[dict, dict]:
+    """The 3 s reach (the 1 kg curl's start and end, a middle point 5 cm above their midpoint, moved by `offset`)
+    with waypoints only, and the same reach following the polyline through them (a target at every sample)."""
+    curl = json.loads((ROOT / "solver" / "examples" / "biceps_curl_1kg.json").read_text())
+    reach = copy.deepcopy(curl)
+    reach.update(name="reach_3s", duration=3.0)
+    reach["options"]["control_points"] = 12
+    a, b = reach["waypoints"][0]["position"], reach["waypoints"][-1]["position"]
+    mid = [(x + y) / 2 + (0.05 if i == 2 else 0.0) + offset[i] for i, (x, y) in enumerate(zip(a, b))]
+    reach["waypoints"] = [{"time": 0.0, "position": a}, {"time": 1.5, "position": mid}, {"time": 3.0, "position": b}]
+    path = copy.deepcopy(reach)
+    path["path"] = {"times": [0.0, 1.5, 3.0], "points": [w["position"] for w in reach["waypoints"]],
+                    "tolerance": 0.005}
+    return reach, path
+
+
 def tasks() -> dict[str, dict]:
     curl = json.loads((ROOT / "solver" / "examples" / "biceps_curl_1kg.json").read_text())
     five = copy.deepcopy(curl)
@@ -42,15 +68,7 @@ def tasks() -> dict[str, dict]:
     five["options"]["control_points"] = 20            # the same control points per second as the 2 s task
     five8 = copy.deepcopy(five)
     five8["options"]["control_points"] = 8            # the same control points as the 2 s task
-    reach = copy.deepcopy(curl)
-    reach.update(name="reach_3s", duration=3.0)
-    reach["options"]["control_points"] = 12
-    a, b = reach["waypoints"][0]["position"], reach["waypoints"][-1]["position"]
-    reach["waypoints"] = [{"time": 0.0, "position": a}, {"time": 1.5, "position": [(x + y) / 2 + (0.05 if i == 2
-                          else 0.0) for i, (x, y) in enumerate(zip(a, b))]}, {"time": 3.0, "position": b}]
-    path = copy.deepcopy(reach)
-    path["path"] = {"times": [0.0, 1.5, 3.0], "points": [w["position"] for w in reach["waypoints"]],
-                    "tolerance": 0.005}
+    reach, path = reach_pair()
     return {"curl 2 s": curl, "curl 5 s": five, "curl 5 s, 8 cps": five8, "reach 3 s, waypoints": reach,
             "reach 3 s, path": path}
 
@@ -65,7 +83,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--compare", type=Path)
+    ap.add_argument("--reaches", type=int, default=0, metavar="K",
+                    help=f"only the path against the waypoints, over the 3 s reach and K (at most "
+                         f"{len(REACH_OFFSETS)}) others with the middle point moved about 2 cm")
     args = ap.parse_args()
+    if args.reaches:
+        return reaches(args.reaches, [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else []))
     trees = [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else [])
     print(f"{'tree':<6} {'task':<22} {'samples':>7} {'wall s':>7} {'iters':>6} {'ms/sample':>9} {'ms/iter':>8} "
           f"{'J':>8} ok")
@@ -89,6 +112,31 @@ def main() -> int:
         per = (medians[(label, "reach 3 s, path")] / medians[(label, "reach 3 s, waypoints")])
         print(f"{label}: 5 s task / 2 s task = {ratio:.2f}x (20 control points), {ratio8:.2f}x (8) (target <= "
               f"2.5x); path / waypoints at the same samples = {per:.2f}x (target <= 1.0x)")
+    return 0
+
+
+def reaches(k: int, trees: list[tuple[str, Path]]) -> int:
+    """The path against the waypoints over a family of 3 s reaches, each in a fresh process, the trees in turn:
+    per reach the wall times and iterations, then per tree the ratio of the medians and of the summed iterations."""
+    offsets = [(0.0, 0.0, 0.0)] + REACH_OFFSETS[:k]
+    print(f"{'tree':<6} {'middle moved (cm)':<18} {'waypoints s':>11} {'its':>5} {'path s':>7} {'its':>5} "
+          f"{'ratio':>6} {'J path':>8}")
+    rows: dict[str, list[tuple[dict, dict]]] = {label: [] for label, _ in trees}
+    for offset in offsets:
+        wp, path = reach_pair(offset)
+        for label, tree in trees:
+            a, b = run(tree, wp), run(tree, path)
+            rows[label].append((a, b))
+            moved = ",".join(f"{100 * x:+.0f}" for x in offset)
+            print(f"{label:<6} {moved:<18} {a['wall']:>11.2f} {a['iterations']:>5} {b['wall']:>7.2f} "
+                  f"{b['iterations']:>5} {b['wall'] / a['wall']:>5.2f}x {b['J']:>8.2f}"
+                  f"{'' if a['ok'] and b['ok'] else ' NOT CONVERGED'}", flush=True)
+    for label, _ in trees:
+        rs = rows[label]
+        ratios = [b["wall"] / a["wall"] for a, b in rs]
+        its = sum(b["iterations"] for _, b in rs) / sum(a["iterations"] for a, _ in rs)
+        print(f"{label}: path / waypoints over {len(rs)} reaches: median {statistics.median(ratios):.2f}x "
+              f"(min {min(ratios):.2f}x, max {max(ratios):.2f}x), iterations {its:.2f}x (target <= 1.0x)")
     return 0
 
 
