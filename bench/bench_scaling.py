@@ -87,9 +87,9 @@ def main() -> int:
                     help=f"only the path against the waypoints, over the 3 s reach and K (at most "
                          f"{len(REACH_OFFSETS)}) others with the middle point moved about 2 cm")
     args = ap.parse_args()
-    if args.reaches:
-        return reaches(args.reaches, [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else []))
     trees = [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else [])
+    if args.reaches:
+        return reaches(args.reaches, trees)
     print(f"{'tree':<6} {'task':<22} {'samples':>7} {'wall s':>7} {'iters':>6} {'ms/sample':>9} {'ms/iter':>8} "
           f"{'J':>8} ok")
     medians: dict[tuple[str, str], float] = {}

@@ -150,7 +150,7 @@ class Predictor:
         # body's static strength): a larger first barrier
         overload = float(np.max(np.abs(guess.tau) / model.torque_limit(guess.tau)))
         far = overload > FAR_OVERLOAD if duals is not None else bool(beyond)
-        own_coarse = duals is not None and duals.coarse is not None and overload <= OWN_COARSE_OVERLOAD
+        binds = overload > OWN_COARSE_OVERLOAD          # the old motion exceeds a torque limit under the new task
 
         t_build = time.perf_counter()
         problems = self._problems(bound, warm_start is not None, duals is not None, preview is not None, far)
@@ -163,7 +163,7 @@ class Predictor:
         for k, Pk in enumerate(starts):
             ev, used = self._solve_from(bound, spline, problems, k, Pk, params, progress, duals if k == 0 else None,
                                         self._preview_of(bound, spline, guess, preview, t_start) if k == 0 else None,
-                                        own_coarse)
+                                        binds)
             iterations += used
             score = (0 if ev.solver["converged"] and not ev.violated else 1, ev.objective_value)
             if best is None or score < best[0]:
@@ -264,10 +264,11 @@ class Predictor:
                     P: np.ndarray, params: np.ndarray, progress: Progress | None,
                     warm: SolverState | None = None,
                     preview: Callable[[np.ndarray, dict, str], bool] | None = None,
-                    own_coarse: bool = False) -> tuple[Evaluation, int]:
+                    binds: bool = False) -> tuple[Evaluation, int]:
         """Start k. Cold: the coarse grid, then the full one from its control points. Warm from a previous
         solve's state: the full grid from the previous full state; with a preview, the coarse grid from that state
-        first (from P, or with own_coarse from the old coarse optimum corrected onto the targets), and the full grid
+        first (from P, or, where the old motion keeps within every torque limit under the new task (not `binds`),
+        from the old coarse optimum corrected onto the targets), and the full grid
         as a draft from it, then refined from the draft's state. Without a state, a polish
         on the full grid. The coarse motion and the draft go to `preview`. Where the preview runs in a second
         thread beside the draft, that thread then races the draft to the motion (_Race)."""
@@ -286,7 +287,7 @@ class Predictor:
         states: dict[str, PhaseState] = {}
         P_start = P
         P_coarse = P                                     # the coarse preview's start
-        if own_coarse and k == 0 and warm is not None and warm.coarse is not None \
+        if not binds and k == 0 and warm is not None and warm.coarse is not None \
                 and problems["warm_coarse"] is not None:
             P_coarse = onto_targets(bound, spline, problems["warm_coarse"].split(warm.coarse.x))
         progress_lock = threading.Lock()
@@ -359,8 +360,7 @@ class Predictor:
                     coarse_done.set()
                 if race is None or done is None:
                     return
-                # own_coarse: the old motion keeps within every torque limit under the new task
-                clock, at_once = race_start(phase_iterations["coarse"], binds=not own_coarse)
+                clock, at_once = race_start(phase_iterations["coarse"], binds)
                 if not at_once:
                     race.go.wait()
                 if self._cancel.is_set() or race.beaten("preview", clock):
