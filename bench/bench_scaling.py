@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Benchmark: how a prediction's cost grows with the task. The 1 kg curl as a 2 s task (51 samples) and as a 5 s
 task (126 samples, the control points scaled with the duration), and a 3 s reach with waypoints only against the
-same reach following a continuous path (a target at every sample). Each in a fresh process, --repeat times,
-alternating; with --compare TREE the same in another checkout, in turn. Prints wall time, iterations and the
-time per sample and per iteration. With --reaches K, only the path against the waypoints, over the 3 s reach and K
+same reach following a continuous path (a target at every sample), at the given pace (the paper's path constraint)
+and at a free pace (task.Path3). Each in a fresh process, --repeat times, alternating; with --compare TREE the same
+in another checkout, in turn (a task that tree cannot read is shown as n/a). Prints wall time, iterations and the
+time per sample and per iteration. With --reaches K, only the paths against the waypoints, over the 3 s reach and K
 others with its middle point moved about 2 cm (the path's iteration count swings widely with its start, so one reach is
 one draw). The kernels follow SANTOS_KERNELS (solver/ocp/compiled.py).
 
@@ -44,9 +45,10 @@ REACH_OFFSETS = [(0.0, 0.0, -0.02), (0.0, 0.0, 0.02), (0.02, 0.0, 0.0), (-0.02, 
                  (0.0, -0.02, 0.0), (0.01, 0.01, 0.01), (-0.01, -0.01, -0.01)]
 
 
-def reach_pair(offset: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[dict, dict]:
+def reach_tasks(offset: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[dict, dict, dict]:
     """The 3 s reach (the 1 kg curl's start and end, a middle point 5 cm above their midpoint, moved by `offset`)
-    with waypoints only, and the same reach following the polyline through them (a target at every sample)."""
+    with waypoints only, and the same reach following the polyline through them (a target at every sample) at the
+    given pace and at a free pace."""
     curl = json.loads((ROOT / "solver" / "examples" / "biceps_curl_1kg.json").read_text())
     reach = copy.deepcopy(curl)
     reach.update(name="reach_3s", duration=3.0)
@@ -57,7 +59,9 @@ def reach_pair(offset: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[di
     path = copy.deepcopy(reach)
     path["path"] = {"times": [0.0, 1.5, 3.0], "points": [w["position"] for w in reach["waypoints"]],
                     "tolerance": 0.005}
-    return reach, path
+    free = copy.deepcopy(path)
+    free["path"]["pace"] = "free"
+    return reach, path, free
 
 
 def tasks() -> dict[str, dict]:
@@ -68,14 +72,18 @@ def tasks() -> dict[str, dict]:
     five["options"]["control_points"] = 20            # the same control points per second as the 2 s task
     five8 = copy.deepcopy(five)
     five8["options"]["control_points"] = 8            # the same control points as the 2 s task
-    reach, path = reach_pair()
+    reach, path, free = reach_tasks()
     return {"curl 2 s": curl, "curl 5 s": five, "curl 5 s, 8 cps": five8, "reach 3 s, waypoints": reach,
-            "reach 3 s, path": path}
+            "reach 3 s, path": path, "reach 3 s, free pace": free}
 
 
-def run(tree: Path, task: dict) -> dict:
-    out = subprocess.run([sys.executable, "-c", CHILD, str(tree), json.dumps(task)], capture_output=True, text=True,
-                         check=True)
+def run(tree: Path, task: dict) -> dict | None:
+    """One prediction in a fresh process with `tree`'s solver; None where that tree rejects the task (TaskError:
+    an older checkout without a field), any other failure raised."""
+    out = subprocess.run([sys.executable, "-c", CHILD, str(tree), json.dumps(task)], capture_output=True, text=True)
+    if out.returncode and "TaskError" in out.stderr:
+        return None
+    out.check_returncode()
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -97,9 +105,13 @@ def main() -> int:
         runs: dict[str, list[dict]] = {label: [] for label, _ in trees}
         for _ in range(args.repeat):
             for label, tree in trees:
-                runs[label].append(run(tree, task))
+                if (r := run(tree, task)) is not None:
+                    runs[label].append(r)
         for label, _ in trees:
             rs = runs[label]
+            if not rs:
+                print(f"{label:<6} {name:<22} n/a (this tree does not read the task)")
+                continue
             wall = statistics.median(r["wall"] for r in rs)
             it = rs[0]["iterations"]
             medians[(label, name)] = wall
@@ -109,33 +121,42 @@ def main() -> int:
     for label, _ in trees:
         ratio = medians[(label, "curl 5 s")] / medians[(label, "curl 2 s")]
         ratio8 = medians[(label, "curl 5 s, 8 cps")] / medians[(label, "curl 2 s")]
-        per = (medians[(label, "reach 3 s, path")] / medians[(label, "reach 3 s, waypoints")])
+        per = {pace: medians[(label, f"reach 3 s, {pace}")] / medians[(label, "reach 3 s, waypoints")]
+               for pace in ("path", "free pace") if (label, f"reach 3 s, {pace}") in medians}
         print(f"{label}: 5 s task / 2 s task = {ratio:.2f}x (20 control points), {ratio8:.2f}x (8) (target <= "
-              f"2.5x); path / waypoints at the same samples = {per:.2f}x (target <= 1.0x)")
+              f"2.5x); at the same samples, / waypoints: " + ", ".join(f"{k} {v:.2f}x" for k, v in per.items())
+              + " (target <= 1.0x)")
     return 0
 
 
 def reaches(k: int, trees: list[tuple[str, Path]]) -> int:
-    """The path against the waypoints over a family of 3 s reaches, each in a fresh process, the trees in turn:
-    per reach the wall times and iterations, then per tree the ratio of the medians and of the summed iterations."""
+    """The paths (given and free pace) against the waypoints over a family of 3 s reaches, each in a fresh process,
+    the trees in turn: per reach the wall times, iterations and energies, then per tree and pace the median time
+    ratio and the ratio of the summed iterations."""
     offsets = [(0.0, 0.0, 0.0)] + REACH_OFFSETS[:k]
-    print(f"{'tree':<6} {'middle moved (cm)':<18} {'waypoints s':>11} {'its':>5} {'path s':>7} {'its':>5} "
-          f"{'ratio':>6} {'J path':>8}")
-    rows: dict[str, list[tuple[dict, dict]]] = {label: [] for label, _ in trees}
+    paces = ("path", "free pace")
+    print(f"{'tree':<6} {'middle moved (cm)':<18} {'waypoints s':>11} {'its':>5} {'J':>7}"
+          + "".join(f" | {p + ' s':>11} {'its':>5} {'ratio':>6} {'J':>7}" for p in paces))
+    rows: dict[tuple[str, str], list[tuple[dict, dict]]] = {}
     for offset in offsets:
-        wp, path = reach_pair(offset)
+        wp, *path_tasks = reach_tasks(offset)
         for label, tree in trees:
-            a, b = run(tree, wp), run(tree, path)
-            rows[label].append((a, b))
-            moved = ",".join(f"{100 * x:+.0f}" for x in offset)
-            print(f"{label:<6} {moved:<18} {a['wall']:>11.2f} {a['iterations']:>5} {b['wall']:>7.2f} "
-                  f"{b['iterations']:>5} {b['wall'] / a['wall']:>5.2f}x {b['J']:>8.2f}"
-                  f"{'' if a['ok'] and b['ok'] else ' NOT CONVERGED'}", flush=True)
-    for label, _ in trees:
-        rs = rows[label]
+            a = run(tree, wp)
+            line = f"{label:<6} {','.join(f'{100 * x:+.0f}' for x in offset):<18} {a['wall']:>11.2f} " \
+                   f"{a['iterations']:>5} {a['J']:>7.2f}"
+            for pace, task in zip(paces, path_tasks):
+                b = run(tree, task)
+                if b is None:
+                    line += f" | {'n/a':>11} {'':>5} {'':>6} {'':>7}"
+                    continue
+                rows.setdefault((label, pace), []).append((a, b))
+                line += f" | {b['wall']:>11.2f} {b['iterations']:>5} {b['wall'] / a['wall']:>5.2f}x {b['J']:>7.2f}" \
+                        + ("" if a["ok"] and b["ok"] else " NOT CONVERGED")
+            print(line, flush=True)
+    for (label, pace), rs in rows.items():
         ratios = [b["wall"] / a["wall"] for a, b in rs]
         its = sum(b["iterations"] for _, b in rs) / sum(a["iterations"] for a, _ in rs)
-        print(f"{label}: path / waypoints over {len(rs)} reaches: median {statistics.median(ratios):.2f}x "
+        print(f"{label}: {pace} / waypoints over {len(rs)} reaches: median {statistics.median(ratios):.2f}x "
               f"(min {min(ratios):.2f}x, max {max(ratios):.2f}x), iterations {its:.2f}x (target <= 1.0x)")
     return 0
 

@@ -35,13 +35,34 @@ class UnreachableError(TaskError):
 @dataclass(frozen=True)
 class Targets:
     """The hand's targets in time order: times (s), points (m, root frame), tolerances (m), labels for messages,
-    and whether each is a waypoint (True) or a sample of the path (False)."""
+    whether each is a waypoint (True) or a sample of the path (False), and the span each may be met anywhere along
+    (targets, 2, 3) m: its segment for a sample of a free-pace path, else the point twice. `points` lie on their
+    spans (a free-pace sample's: the given pace's point, where the holding postures start)."""
 
     times: np.ndarray
     points: np.ndarray
     tolerances: np.ndarray
     labels: tuple[str, ...]
     waypoint: np.ndarray
+    spans: np.ndarray
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """(targets, 3): each span's unit direction, zero for a point."""
+        d = self.spans[:, 1] - self.spans[:, 0]
+        size = np.linalg.norm(d, axis=1, keepdims=True)
+        return np.divide(d, size, out=np.zeros_like(d), where=size > 1e-12)
+
+    def nearest(self, grips: np.ndarray) -> np.ndarray:
+        """(targets, 3) m: the point of each target's span nearest to its grip (grips (targets, 3), m)."""
+        a, d = self.spans[:, 0], self.spans[:, 1] - self.spans[:, 0]
+        length2 = np.sum(d * d, axis=1)
+        s = np.divide(np.sum((grips - a) * d, axis=1), length2, out=np.zeros_like(length2), where=length2 > 1e-24)
+        return a + np.clip(s, 0.0, 1.0)[:, None] * d
+
+    def distances(self, grips: np.ndarray) -> np.ndarray:
+        """(targets,) m: each grip's distance to its target's span."""
+        return np.linalg.norm(grips - self.nearest(grips), axis=1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,21 +169,26 @@ def targets_of(task: Task) -> Targets:
     """The waypoints and, at every output sample within the path's times (and not already a waypoint's time), the
     path's point: in time order, each with its tolerance (the task's tolerance where none is given)."""
     tol = task.options.tolerance
-    times, points, tols, labels, wp = [], [], [], [], []
+    times, points, tols, labels, wp, spans = [], [], [], [], [], []
     for i, w in enumerate(task.waypoints):
         times.append(w.time); points.append(w.position); tols.append(w.tolerance or tol)
-        labels.append(f"waypoint {i} (t = {w.time:g} s)"); wp.append(True)
+        labels.append(f"waypoint {i} (t = {w.time:g} s)"); wp.append(True); spans.append((w.position, w.position))
     if task.path is not None:
+        path = task.path
         grid = task.times
-        inside = grid[(grid >= task.path.times[0] - 1e-9) & (grid <= task.path.times[-1] + 1e-9)]
+        inside = grid[(grid >= path.times[0] - 1e-9) & (grid <= path.times[-1] + 1e-9)]
         taken = set(np.round(times, 9))
         inside = np.array([t for t in inside if round(t, 9) not in taken])
-        for t, p in zip(inside, task.path.at(inside)):
-            times.append(float(t)); points.append(tuple(p)); tols.append(task.path.tolerance or tol)
+        corners = np.asarray(path.times)
+        for t, p in zip(inside, path.at(inside)):
+            times.append(float(t)); points.append(tuple(p)); tols.append(path.tolerance or tol)
             labels.append(f"path at t = {t:g} s"); wp.append(False)
+            seg = int(np.searchsorted(corners, t)) - 1       # the segment whose times hold t (none at a corner)
+            free = path.pace == "free" and np.min(np.abs(corners - t)) > 1e-9
+            spans.append((path.points[seg], path.points[seg + 1]) if free else (tuple(p), tuple(p)))
     order = np.argsort(times, kind="stable")
     return Targets(np.asarray(times)[order], np.asarray(points, float)[order], np.asarray(tols)[order],
-                   tuple(labels[i] for i in order), np.asarray(wp)[order])
+                   tuple(labels[i] for i in order), np.asarray(wp)[order], np.asarray(spans, float)[order])
 
 
 def reach_postures(model: Model, targets: Targets, hints: Sequence[np.ndarray] | None = None) -> list[np.ndarray]:

@@ -156,7 +156,7 @@ class Predictor:
         problems = self._problems(bound, warm_start is not None, duals is not None, preview is not None, far)
         build_s = time.perf_counter() - t_build
         any_nlp = next(p for p in problems.values() if p is not None)
-        params = any_nlp.parameters(model, bound.load_parameters, bound.targets.points, bound.targets.tolerances)
+        params = any_nlp.parameters(model, bound.load_parameters, bound.targets)
 
         best: tuple[tuple[int, float], Evaluation] | None = None
         iterations = 0

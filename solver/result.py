@@ -146,9 +146,9 @@ class Result:
             "peak_torque_ratio": _list(ratio.max(axis=0)),
             "peak_torque_time": _list(times[ratio.argmax(axis=0)]),
             "hand": {
-                "times": _list(targets.times), "target": _list(targets.points), "achieved": _list(ev.achieved),
-                "tolerance": _list(targets.tolerances), "is_waypoint": [bool(b) for b in targets.waypoint],
-                "error": _list(np.linalg.norm(ev.achieved - targets.points, axis=1)),
+                "times": _list(targets.times), "target": _list(targets.nearest(ev.achieved)),
+                "achieved": _list(ev.achieved), "tolerance": _list(targets.tolerances),
+                "is_waypoint": [bool(b) for b in targets.waypoint], "error": _list(targets.distances(ev.achieved)),
                 "path": _list(ev.hand),
             },
             "loads": [{"link": l.link, "joint": model.joint_names[l.link - 1], "point": list(l.point),

@@ -24,6 +24,7 @@ __all__ = ["TaskError", "Waypoint", "Path3", "TaskLoad", "Options", "AssessmentS
 SCHEMA = "santos-task/1"
 OBJECTIVES = ("metabolic", "effort")
 HESSIANS = ("exact", "limited-memory")
+PACES = ("given", "free")              # a path's pace: Path3
 
 
 class TaskError(ValueError):
@@ -72,11 +73,15 @@ class Waypoint:
 @dataclass(frozen=True)
 class Path3:
     """A continuous hand path: a polyline through `points` (m) reached at `times` (s), followed within
-    `tolerance` (m) at every output sample between the first and last time."""
+    `tolerance` (m) at every output sample between the first and last time. `pace` "given": at each sample the grip
+    is within tolerance of the polyline's point at that time (at constant speed along each segment: the paper's
+    path constraint, ||x(q(t)) - p(t)|| <= eps); "free": within tolerance of the segment whose times hold the sample,
+    anywhere along it (the pace between the path's points is predicted, as between waypoints)."""
 
     times: tuple[float, ...]
     points: tuple[tuple[float, float, float], ...]
     tolerance: float | None = None
+    pace: str = "given"
 
     def at(self, t: np.ndarray) -> np.ndarray:
         """Target positions (len(t), 3) by linear interpolation, t within [times[0], times[-1]]."""
@@ -271,7 +276,8 @@ class Task:
                            **({"tolerance": w.tolerance} if w.tolerance is not None else {})} for w in self.waypoints]
         if self.path is not None:
             d["path"] = {"times": list(self.path.times), "points": [list(p) for p in self.path.points],
-                         **({"tolerance": self.path.tolerance} if self.path.tolerance is not None else {})}
+                         **({"tolerance": self.path.tolerance} if self.path.tolerance is not None else {}),
+                         "pace": self.path.pace}
         d["loads"] = [{"link": l.link, "point": l.point if isinstance(l.point, str) else list(l.point),
                        "force": list(l.force), "moment": list(l.moment), "mass": l.mass, "frame": l.frame}
                       for l in self.loads]
@@ -330,7 +336,7 @@ def _waypoints(raw: Any, duration: float) -> tuple[Waypoint, ...]:
 def _path(raw: Any, duration: float) -> Path3 | None:
     if raw is None:
         return None
-    pr = _obj(raw, "path", {"times", "points", "tolerance"}, {"times", "points"})
+    pr = _obj(raw, "path", {"times", "points", "tolerance", "pace"}, {"times", "points"})
     if not isinstance(pr["times"], list) or not isinstance(pr["points"], list) or len(pr["times"]) < 2:
         raise TaskError("path: 'times' and 'points' must be lists of at least 2 entries")
     if len(pr["times"]) != len(pr["points"]):
@@ -342,7 +348,10 @@ def _path(raw: Any, duration: float) -> Path3 | None:
         raise TaskError(f"path.times ends at {times[-1]:g} s, after the end of the task ({duration:g} s)")
     points = tuple(_vec3(p, f"path.points[{i}]") for i, p in enumerate(pr["points"]))
     tol = _num(pr["tolerance"], "path.tolerance", positive=True) if "tolerance" in pr else None
-    return Path3(times, points, tol)
+    pace = pr.get("pace", "given")
+    if pace not in PACES:
+        raise TaskError(f"path.pace must be one of {', '.join(PACES)}, got {json.dumps(pace)}")
+    return Path3(times, points, tol, pace)
 
 
 def _loads(raw: Any) -> tuple[TaskLoad, ...]:

@@ -52,6 +52,8 @@ def write(tmp_path: Path, doc: dict | str, name: str = "task.json") -> Path:
     (lambda d: d["options"].update(coarse_samples=-1), r"options\.coarse_samples must be at least 0, got -1"),
     (lambda d: d["options"].update(coarse_samples=True), r"options\.coarse_samples must be an integer, got true"),
     (lambda d: d.update(path={"times": [0, 1], "points": [[0, 0, 0]]}), r"path: 2 times but 1 points"),
+    (lambda d: d.update(path={"times": [0, 1], "points": [[0.3, 0, 0.3], [0.4, 0, 0.3]], "pace": "fast"}),
+     r"path\.pace must be one of given, free, got \"fast\""),
     (lambda d: d.update(speed=3), r"task: unknown field 'speed'"),
 ])
 def test_task_validation_names_the_field(mutate, message):

@@ -15,7 +15,7 @@ import pytest
 from solver import Load, end_effector_position, inverse_dynamics
 from solver.bspline import BSpline
 from solver.energy import basal_rate, heat_coefficients, trapezoid_weights
-from solver.bind import UnreachableError, bind
+from solver.bind import Targets, UnreachableError, bind
 from solver.ocp.nlp import ProblemSpec, nlp_for
 from solver.predictor import PredictionCancelled, Predictor, predict
 from solver.result import Result, ResultError
@@ -194,7 +194,11 @@ def test_custom_derivatives_match_casadi_autodiff(model, rng):
         auto_H = ca.Function("H", [X, P, lam_f, lam_g], [ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), X)[0])])
         x = rng.uniform(0.0, 0.5, prob.nx)
         loads = np.array([[0.075, 0, 0, 1, -2, 3, 0.1, 0, 0, 1.5], [0.01, 0.02, 0, 5, 0, -3, 0, 0.2, 0, 0.0]]).T
-        p = prob.parameters(model, loads, np.array([[0.4, -0.1, 0.3], [0.2, 0.3, 0.3]]), np.array([0.01, 0.01]))
+        points = np.array([[0.4, -0.1, 0.3], [0.2, 0.3, 0.3]])          # a point, and a free-pace path's line
+        spans = np.stack([points, points + [[0.0, 0.0, 0.0], [0.1, -0.05, 0.02]]], axis=1)
+        targets = Targets(np.array([0.0, 1.0]), points, np.array([0.01, 0.01]), ("a", "b"), np.array([True, False]),
+                          spans)
+        p = prob.parameters(model, loads, targets)
         lg = rng.normal(size=g.shape[0])
         assert np.allclose(np.array(prob.jac_g_fun(x, p)[1]), np.array(auto_J(x, p)), atol=1e-9)
         assert np.allclose(np.array(prob.hess_fun(x, p, 0.7, lg)), np.array(auto_H(x, p, 0.7, lg)), atol=1e-8)
@@ -211,6 +215,50 @@ def test_path_and_via_point(model):
     hand = np.asarray(r.hand["path"])
     line = task.path.at(r.times)
     assert np.linalg.norm(hand - line, axis=1).max() <= 0.01 + 1e-6
+
+
+def test_a_free_pace_path_keeps_the_grip_on_the_polyline_at_a_pace_of_its_own(model):
+    """pace "free": every sample's grip within tolerance of its segment (recomputed here from the result's motion),
+    the ends met, the energy no higher than with the given pace (a relaxation of it), and the grip really off the
+    given pace's points: rest at both ends, the hand does not cover the segment at constant speed."""
+    a, b, c = [0.30, 0.0, 0.30], [0.34, 0.12, 0.32], [0.35, 0.25, 0.25]
+
+    def task(pace: str) -> Task:
+        return Task.from_dict(small_task(path={"times": [0.0, 0.5, 1.0], "points": [a, b, c], "tolerance": 0.005,
+                                               "pace": pace},
+                                         waypoints=[{"time": 0.0, "position": a}, {"time": 1.0, "position": c}]))
+
+    given, free = task("given"), task("free")
+    rg, rf = predict(given, model), predict(free, model)
+    assert rg.success and rf.success
+    assert_constraints_hold(model, free, rf)
+    hand, t = np.asarray(rf.hand["path"]), rf.times
+    ends = np.array([a, b, c])
+    for k, (t0, t1) in enumerate([(0.0, 0.5), (0.5, 1.0)]):
+        inside = (t > t0 + 1e-9) & (t < t1 - 1e-9)
+        d = ends[k + 1] - ends[k]
+        s = np.clip((hand[inside] - ends[k]) @ d / (d @ d), 0.0, 1.0)
+        assert np.linalg.norm(hand[inside] - ends[k] - s[:, None] * d, axis=1).max() <= 0.005 + 1e-6
+    at_corner = np.isclose(t, 0.5)
+    assert np.linalg.norm(hand[at_corner] - b) <= 0.005 + 1e-6                  # a sample at a path point: on it
+    assert rf.total_J <= rg.total_J + 1e-3
+    assert np.linalg.norm(hand - free.path.at(t), axis=1).max() > 2 * 0.005      # not the given pace
+    errors = np.asarray(rf.hand["error"])
+    assert errors.max() <= 0.005 + 1e-6 and len(errors) == len(rf.hand["times"])
+    assert Task.from_dict(free.to_dict()).path.pace == "free"
+
+
+def test_a_target_span_measures_the_distance_to_its_segment():
+    """Targets.distances: to the point for a point target, to the nearest point of the segment for a free-pace
+    sample (beyond an end: to that end), which motion.evaluate reports against the tolerance."""
+    points = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    spans = np.array([[points[0], points[0]], [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]])
+    targets = Targets(np.array([0.0, 0.5]), points, np.array([0.01, 0.01]), ("p", "s"), np.array([True, False]), spans)
+    grips = np.array([[0.0, 0.03, 0.0], [0.8, 0.0, 0.04]])
+    assert np.allclose(targets.distances(grips), [0.03, 0.04])
+    assert np.allclose(targets.nearest(grips), [[0.0, 0.0, 0.0], [0.8, 0.0, 0.0]])
+    assert np.allclose(targets.distances(np.array([[0.0, 0.0, 0.0], [1.3, 0.0, 0.04]])), [0.0, np.hypot(0.3, 0.04)])
+    assert np.allclose(targets.directions, [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
 
 
 def test_warm_resolve_after_the_path_moved_follows_the_new_path(model):

@@ -134,7 +134,7 @@ def onto_targets(bound: BoundTask, spline: BSpline, P: np.ndarray) -> np.ndarray
     at every sample, more than a spline of few control points can meet exactly: undamped and aimed at the points
     themselves, the steps grew without bound there (a warm re-solve then failed). So with a path the steps are
     damped (DAMPING), up to six, and each of its samples is aimed at the nearest point AIM of its tolerance inside
-    (samples already that close are left alone)."""
+    (samples already that close are left alone); a free-pace path's sample at the nearest point of its segment."""
     model, opts, targets = bound.model, bound.task.options, bound.targets
     steps, damping = (2, 0.0) if targets.waypoint.all() else (6, DAMPING)
     ncp, n = P.shape
@@ -154,7 +154,8 @@ def onto_targets(bound: BoundTask, spline: BSpline, P: np.ndarray) -> np.ndarray
 
     def misses(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(grip offsets to the targets (targets, 3), m; how far each grip is beyond its aim, m)."""
-        r = targets.points - end_effector_position(model, B @ P).reshape(-1, 3)
+        grips = end_effector_position(model, B @ P).reshape(-1, 3)
+        r = targets.nearest(grips) - grips
         return r, np.linalg.norm(r, axis=1) - aim
 
     P = P.copy()

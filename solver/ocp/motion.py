@@ -53,7 +53,7 @@ def evaluate(bound: BoundTask, spline: BSpline, P: np.ndarray) -> Evaluation:
     hand = end_effector_position(model, q)
     qt = spline.basis(targets.times) @ P
     achieved = end_effector_position(model, qt).reshape(-1, 3)
-    dist = np.linalg.norm(achieved - targets.points, axis=1)
+    dist = targets.distances(achieved)             # to the point, or along a free-pace path to its segment
     v_joint = np.maximum(model.lower - q, q - model.upper).max(axis=0)
     v_torque = np.maximum(-model.torque_neg - tau, tau - model.torque_pos).max(axis=0)
     rest = task.options.rest_to_rest

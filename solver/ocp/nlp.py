@@ -10,7 +10,7 @@ is zero), under which the energy (paper eq. 36) is linear and the torque limits 
 t- <= tau_neg. The effort objective has no y; its rows are tau(w) itself, bounded by the torque limits.
 
 Constraint rows g, in order: the per-sample rows (m per sample), the hand targets (d <= 1, d the squared distance
-over the squared tolerance), the joint limits at every sample, the rest ties (P0 = P1, P(n-2) = P(n-1)).
+to the target's point, or to its line for a free-pace path's sample, over the squared tolerance), the joint limits at every sample, the rest ties (P0 = P1, P(n-2) = P(n-1)).
 
 The parameters p are the loads, the hand targets, the body (the model's numbers, params.values) and the heat
 coefficients h+, h- (W per N m, from the body's torque limits), so one NLP serves every body of a layout. An NLP
@@ -27,6 +27,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..bind import Targets
 from ..bspline import BSpline
 from ..cache import SolverPool, cached
 from ..dynamics import LOAD_PARAMS
@@ -34,7 +35,7 @@ from ..energy import heat_coefficients, trapezoid_weights
 from ..model import Model
 from ..params import layout, values
 from . import linsol
-from .kernels import SUPPORT, on_own_variables, sample_kernels
+from .kernels import SUPPORT, TARGET_PARAMS, on_own_variables, sample_kernels
 from .spec import ProblemSpec
 
 __all__ = ["ProblemSpec", "NLP", "nlp_for", "CP_MARGIN", "THREADS", "WARM_MU"]
@@ -178,7 +179,7 @@ class NLP:
         self.nP = n * ncp
         self.nx = self.nP + self.ny * N
         self.n_body = layout(model).size
-        self.n_params = LOAD_PARAMS * self.nl + 4 * self.nt + self.n_body + 2 * n
+        self.n_params = LOAD_PARAMS * self.nl + TARGET_PARAMS * self.nt + self.n_body + 2 * n
         self.kernels = sample_kernels(model, spec.structure, spec.objective)
         self.compiled = tuple(sorted(compiled or {}))        # the kernels running as compiled C (ocp/compiled.py)
         self._found = dict(compiled or {})
@@ -292,11 +293,12 @@ class NLP:
         scatter = _sparse(slot, np.arange(len(slot)), 1.0, (len(pairs), len(slot)))
         return ca.MX(sparsity, scatter @ ca.vertcat(ca.vec(summed), ca.vec(nz[k:, :])))
 
-    def parameters(self, model: Model, load_p: np.ndarray, targets: np.ndarray, tolerances: np.ndarray) -> np.ndarray:
-        """p for a solve: loads (10, loads), target points (targets, 3) with their tolerances (m), the body and its
-        heat coefficients."""
-        return np.r_[np.asarray(load_p).T.ravel(), np.column_stack([targets, 1.0 / tolerances ** 2]).ravel(),
-                     values(model), *heat_coefficients(model)]
+    def parameters(self, model: Model, load_p: np.ndarray, targets: Targets) -> np.ndarray:
+        """p for a solve: loads (10, loads), the hand targets (each its point, tolerance and its span's direction:
+        a free-pace path's sample is held to its segment's line, the segment's ends checked by motion.evaluate),
+        the body and its heat coefficients."""
+        rows = np.column_stack([targets.points, 1.0 / targets.tolerances ** 2, targets.directions])
+        return np.r_[np.asarray(load_p).T.ravel(), rows.ravel(), values(model), *heat_coefficients(model)]
 
     def _functions(self) -> None:
         """The NLP in MX: g, f and their exact derivatives from the mapped kernels."""
@@ -308,9 +310,9 @@ class NLP:
         sample_map, target_q_map, q_map, rest_map = self.sample_map, self.target_q_map, self.q_map, self.rest_map
         X = ca.MX.sym("x", self.nx)
         p = ca.MX.sym("p", self.n_params)
-        n_loads, n_targets = LOAD_PARAMS * self.nl, 4 * nt
+        n_loads, n_targets = LOAD_PARAMS * self.nl, TARGET_PARAMS * nt
         loads = ca.reshape(p[:n_loads], LOAD_PARAMS, self.nl)
-        targets = ca.reshape(p[n_loads:n_loads + n_targets], 4, nt)  # per target: point (3), 1 / tolerance^2
+        targets = ca.reshape(p[n_loads:n_loads + n_targets], TARGET_PARAMS, nt)  # per target: kernels.py
         body = p[n_loads + n_targets:n_loads + n_targets + self.n_body]
         heat = p[n_loads + n_targets + self.n_body:]                  # h+, h- (n each)
         w = ca.reshape(sample_map @ X, nw, N)
