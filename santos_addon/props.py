@@ -24,6 +24,13 @@ BODY_DISPLAYS = [
 ]
 
 
+PATH_PACES = [          # the task file's path "pace" (docs/formats.md)
+    ('GIVEN', "Given pace", "Constant speed along the curve from its start to its end time"),
+    ('FREE', "Free pace", "Along each of the curve's segments at the pace the prediction chooses: faster to solve; "
+                          "on a finely divided curve close to the given pace"),
+]
+
+
 def _display_changed(self: "SANTOS_PG_task", context: bpy.types.Context) -> None:
     ob = self.id_data
     if ob is None or not self.is_rig or ob.santos.get("body_display_built") == self.body_display:
@@ -112,7 +119,9 @@ class SANTOS_PG_task(bpy.types.PropertyGroup):
     targets: CollectionProperty(type=SANTOS_PG_target)
     active_target: IntProperty(default=0)
     path_curve: PointerProperty(name="Path", type=bpy.types.Object, poll=_is_curve,
-                                description="Optional curve the grip follows at constant speed")
+                                description="Optional curve the grip follows between the path's start and end")
+    path_pace: EnumProperty(name="Pace", default='GIVEN', items=PATH_PACES,
+                            description="How fast the grip moves along the path")
     path_start: FloatProperty(name="Path start", unit='TIME_ABSOLUTE', min=0.0, default=0.0)
     path_end: FloatProperty(name="Path end", unit='TIME_ABSOLUTE', min=0.0, default=2.0)
     duration: FloatProperty(name="Duration", unit='TIME_ABSOLUTE', min=0.0, default=2.0, precision=2)

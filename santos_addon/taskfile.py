@@ -31,6 +31,7 @@ class TaskSettings:
     targets: list[Target]
     path_points: np.ndarray | None = None      # (k, 3) m, root frame: a curve followed between path_times
     path_times: tuple[float, float] = (0.0, 0.0)
+    path_pace: str = "given"          # "given": constant speed along the curve; "free": along each segment, predicted
     mass: float = 0.0                 # kg, held in the grip
     force: np.ndarray = field(default_factory=lambda: np.zeros(3))     # N, root frame, at the grip
     moment: np.ndarray = field(default_factory=lambda: np.zeros(3))    # N m, root frame
@@ -111,7 +112,7 @@ def _path(s: TaskSettings) -> dict | None:
     arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
     t0, t1 = s.path_times
     times = t0 + (t1 - t0) * arc / arc[-1]        # constant speed along the curve
-    return {"times": [float(t) for t in times], "points": pts.tolist(), "tolerance": s.tolerance}
+    return {"times": [float(t) for t in times], "points": pts.tolist(), "tolerance": s.tolerance, "pace": s.path_pace}
 
 
 def build_task(s: TaskSettings) -> dict:

@@ -124,6 +124,7 @@ class SANTOS_PT_task(_RigPanel, bpy.types.Panel):
             row = layout.row(align=True)
             row.prop(st, "path_start", text="From")
             row.prop(st, "path_end", text="To")
+            layout.prop(st, "path_pace", expand=True)
         layout.label(text="Hand load:")
         layout.prop(st, "mass")
         layout.prop(st, "force_arrow")

@@ -526,8 +526,9 @@ def predicted_result_file(predicted) -> Path:
 
 
 def test_path_curve_and_force_direction_become_solver_inputs(santos, scene):
-    """A curve path is sampled in order into root-frame points with constant-speed times, and a force along a
-    direction empty's Z axis arrives in the root frame, through the armature's own rotation."""
+    """A curve path is sampled in order into root-frame points with constant-speed times (the pace the panel
+    chose goes with it), and a force along a direction empty's Z axis arrives in the root frame, through the
+    armature's own rotation."""
     ops, taskfile = addon(santos, "ops"), addon(santos, "taskfile")
     ob = add_santos(santos, yaw_deg=40.0)
     set_targets(ob, santos, targets=[(0.0, (0.40, -0.15, 0.30))])
@@ -557,7 +558,9 @@ def test_path_curve_and_force_direction_become_solver_inputs(santos, scene):
     assert np.all(np.diff(task["path"]["times"]) > 0)
     from solver import Task
     t = Task.from_dict(task)                  # the solver accepts it
-    assert t.path is not None and len(t.loads) == 2
+    assert t.path is not None and len(t.loads) == 2 and t.path.pace == "given"
+    st.path_pace = 'FREE'                     # the panel's pace reaches the task file
+    assert Task.from_dict(taskfile.build_task(ops.task_settings(ob, bpy.context.evaluated_depsgraph_get()))).path.pace == "free"
 
 
 def test_unregister_removes_handlers_and_menus(santos):
