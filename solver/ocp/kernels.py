@@ -35,7 +35,7 @@ PER_SAMPLE = {"node_val": (True, False, False), "node_jac": (True, False, False)
               "node_hess": (True, False, True, True, True, False), "hand_jac": (True, True, False),
               "hand_hess": (True, True, True, False)}
 SUPPORT = 4             # control points of a cubic B-spline that carry one sample (ocp/nlp.py, node_hess)
-TARGET_PARAMS = 7       # a hand target's parameters: point (3), 1 / tolerance^2, along (3) (hand_jac)
+TARGET_PARAMS = 8       # a hand target's parameters: centre (3), 1 / tolerance^2, direction (3), half length
 
 
 def on_own_variables(dw: ca.SX | ca.MX | ca.DM, hessian: ca.SX | ca.MX) -> ca.SX | ca.MX:
@@ -58,8 +58,8 @@ class SampleKernels:
     variables; basis (3, SUPPORT) gives q, qd, qdd from P (rows: the spline's basis and its first two derivatives
     at the sample, 1, 1/s, 1/s^2). node_obj -> (e, de/dw) the effort; tau (w, loads, body) -> joint torques;
     hand_jac (q, target, body) -> (d, dd/dq), d the squared grip-target distance over the squared tolerance, target
-    = (point (3, m, root frame), 1 / tolerance^2, along (3)): the distance to the point, or with a unit `along` to the
-    line through the point along it (a free-pace path's segment);
+    = (centre (3, m, root frame), 1 / tolerance^2, direction (3), half length (m)): the distance to a segment (a
+    free-pace path's), the centre's point for a zero direction and length; C1 at the segment's ends;
     hand_hess (q, target, lam, body) -> lam d2d/dq2, in q (the NLP takes it onto the control points: inside the
     kernel that was hardly faster for a path's many targets, docs/performance.md). over(name, ...) maps a kernel
     of COMPILED as loaded compiled C where the disk cache has it, else the VM's."""
@@ -85,8 +85,9 @@ class SampleKernels:
         q_hand, target = ca.SX.sym("q", n), ca.SX.sym("target", TARGET_PARAMS)
         T = frames_sx(view, q_hand)[-1]
         grip = T[:3, :3] @ view.end_effector + T[:3, 3]
-        off, along = grip - target[:3], target[4:7]               # along: the line's unit direction, or 0
-        d = (ca.sumsqr(off) - ca.dot(along, off) ** 2) * target[3]    # squared distance / tolerance^2
+        off, along = grip - target[:3], ca.dot(target[4:7], grip - target[:3])   # along the span's unit direction
+        past = ca.fmax(0, ca.fabs(along) - target[7])                            # beyond the span's ends
+        d = (ca.sumsqr(off) - along ** 2 + past ** 2) * target[3]               # squared distance / tolerance^2
         self._w, self._loads, self._body, self._tau, self._c, self._effort = w, loads, body, tau, c, effort
         self._q_hand, self._target, self._d = q_hand, target, d
         self._n = n

@@ -10,7 +10,7 @@ is zero), under which the energy (paper eq. 36) is linear and the torque limits 
 t- <= tau_neg. The effort objective has no y; its rows are tau(w) itself, bounded by the torque limits.
 
 Constraint rows g, in order: the per-sample rows (m per sample), the hand targets (d <= 1, d the squared distance
-to the target's point, or to its line for a free-pace path's sample, over the squared tolerance), the joint limits at every sample, the rest ties (P0 = P1, P(n-2) = P(n-1)).
+to the target's point, or to its segment for a free-pace path's sample, over the squared tolerance), the joint limits at every sample, the rest ties (P0 = P1, P(n-2) = P(n-1)).
 
 The parameters p are the loads, the hand targets, the body (the model's numbers, params.values) and the heat
 coefficients h+, h- (W per N m, from the body's torque limits), so one NLP serves every body of a layout. An NLP
@@ -294,10 +294,11 @@ class NLP:
         return ca.MX(sparsity, scatter @ ca.vertcat(ca.vec(summed), ca.vec(nz[k:, :])))
 
     def parameters(self, model: Model, load_p: np.ndarray, targets: Targets) -> np.ndarray:
-        """p for a solve: loads (10, loads), the hand targets (each its point, tolerance and its span's direction:
-        a free-pace path's sample is held to its segment's line, the segment's ends checked by motion.evaluate),
-        the body and its heat coefficients."""
-        rows = np.column_stack([targets.points, 1.0 / targets.tolerances ** 2, targets.directions])
+        """p for a solve: loads (10, loads), the hand targets (each its span's centre, tolerance, direction and half
+        length: a point, or a free-pace path's segment), the body and its heat coefficients."""
+        spans = targets.spans
+        rows = np.column_stack([spans.mean(axis=1), 1.0 / targets.tolerances ** 2, targets.directions,
+                                np.linalg.norm(spans[:, 1] - spans[:, 0], axis=1) / 2])
         return np.r_[np.asarray(load_p).T.ravel(), rows.ravel(), values(model), *heat_coefficients(model)]
 
     def _functions(self) -> None:
