@@ -167,7 +167,8 @@ def initial_posture(model: Model, task: Task) -> np.ndarray | None:
 
 def targets_of(task: Task) -> Targets:
     """The waypoints and, at every output sample within the path's times (and not already a waypoint's time), the
-    path's point: in time order, each with its tolerance (the task's tolerance where none is given)."""
+    path's point: in time order, each with its tolerance (the task's tolerance where none is given) and its span
+    (a free-pace path's sample between two of the path's times: the segment between their points)."""
     tol = task.options.tolerance
     times, points, tols, labels, wp, spans = [], [], [], [], [], []
     for i, w in enumerate(task.waypoints):

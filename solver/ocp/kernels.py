@@ -85,9 +85,10 @@ class SampleKernels:
         q_hand, target = ca.SX.sym("q", n), ca.SX.sym("target", TARGET_PARAMS)
         T = frames_sx(view, q_hand)[-1]
         grip = T[:3, :3] @ view.end_effector + T[:3, 3]
-        off, along = grip - target[:3], ca.dot(target[4:7], grip - target[:3])   # along the span's unit direction
-        past = ca.fmax(0, ca.fabs(along) - target[7])                            # beyond the span's ends
-        d = (ca.sumsqr(off) - along ** 2 + past ** 2) * target[3]               # squared distance / tolerance^2
+        off = grip - target[:3]                                   # from the span's centre
+        along = ca.dot(target[4:7], off)                          # along its unit direction (zero for a point)
+        past = ca.fmax(0, ca.fabs(along) - target[7])             # beyond its ends
+        d = (ca.sumsqr(off) - along ** 2 + past ** 2) * target[3]     # squared distance / tolerance^2
         self._w, self._loads, self._body, self._tau, self._c, self._effort = w, loads, body, tau, c, effort
         self._q_hand, self._target, self._d = q_hand, target, d
         self._n = n

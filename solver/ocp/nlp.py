@@ -10,7 +10,8 @@ is zero), under which the energy (paper eq. 36) is linear and the torque limits 
 t- <= tau_neg. The effort objective has no y; its rows are tau(w) itself, bounded by the torque limits.
 
 Constraint rows g, in order: the per-sample rows (m per sample), the hand targets (d <= 1, d the squared distance
-to the target's point, or to its segment for a free-pace path's sample, over the squared tolerance), the joint limits at every sample, the rest ties (P0 = P1, P(n-2) = P(n-1)).
+to the target's point, or to its segment for a free-pace path's sample, over the squared tolerance), the joint
+limits at every sample, the rest ties (P0 = P1, P(n-2) = P(n-1)).
 
 The parameters p are the loads, the hand targets, the body (the model's numbers, params.values) and the heat
 coefficients h+, h- (W per N m, from the body's torque limits), so one NLP serves every body of a layout. An NLP
