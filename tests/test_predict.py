@@ -220,32 +220,41 @@ def test_path_and_via_point(model):
 def test_a_free_pace_path_keeps_the_grip_on_the_polyline_at_a_pace_of_its_own(model):
     """pace "free": every sample's grip within tolerance of its segment (recomputed here from the result's motion),
     the ends met, the energy no higher than with the given pace (a relaxation of it), and the grip really off the
-    given pace's points: rest at both ends, the hand does not cover the segment at constant speed."""
-    a, b, c = [0.30, 0.0, 0.30], [0.34, 0.12, 0.32], [0.35, 0.25, 0.25]
-
-    def task(pace: str) -> Task:
+    given pace's points: rest at both ends, the hand does not cover the segment at constant speed. A warm re-solve
+    after the path's end moved 2 cm (the grip moved onto the nearest points of the new segments) follows the new
+    path the same way."""
+    def task(pace: str, dy: float = 0.0) -> Task:
+        a, b, c = [0.30, 0.0, 0.30], [0.34, 0.12, 0.32], [0.35, 0.25 + dy, 0.25]
         return Task.from_dict(small_task(path={"times": [0.0, 0.5, 1.0], "points": [a, b, c], "tolerance": 0.005,
                                                "pace": pace},
                                          waypoints=[{"time": 0.0, "position": a}, {"time": 1.0, "position": c}]))
+
+    def assert_on_segments(task: Task, r: Result) -> None:
+        hand, t, ends = np.asarray(r.hand["path"]), r.times, np.asarray(task.path.points)
+        for k, (t0, t1) in enumerate(zip(task.path.times, task.path.times[1:])):
+            inside = (t > t0 + 1e-9) & (t < t1 - 1e-9)
+            d = ends[k + 1] - ends[k]
+            s = np.clip((hand[inside] - ends[k]) @ d / (d @ d), 0.0, 1.0)
+            assert np.linalg.norm(hand[inside] - ends[k] - s[:, None] * d, axis=1).max() <= 0.005 + 1e-6
+        at_corner = np.isclose(t, 0.5)
+        assert np.linalg.norm(hand[at_corner] - ends[1]) <= 0.005 + 1e-6        # a sample at a path point: on it
 
     given, free = task("given"), task("free")
     rg, rf = predict(given, model), predict(free, model)
     assert rg.success and rf.success
     assert_constraints_hold(model, free, rf)
+    assert_on_segments(free, rf)
     hand, t = np.asarray(rf.hand["path"]), rf.times
-    ends = np.array([a, b, c])
-    for k, (t0, t1) in enumerate([(0.0, 0.5), (0.5, 1.0)]):
-        inside = (t > t0 + 1e-9) & (t < t1 - 1e-9)
-        d = ends[k + 1] - ends[k]
-        s = np.clip((hand[inside] - ends[k]) @ d / (d @ d), 0.0, 1.0)
-        assert np.linalg.norm(hand[inside] - ends[k] - s[:, None] * d, axis=1).max() <= 0.005 + 1e-6
-    at_corner = np.isclose(t, 0.5)
-    assert np.linalg.norm(hand[at_corner] - b) <= 0.005 + 1e-6                  # a sample at a path point: on it
     assert rf.total_J <= rg.total_J + 1e-3
     assert np.linalg.norm(hand - free.path.at(t), axis=1).max() > 2 * 0.005      # not the given pace
     errors = np.asarray(rf.hand["error"])
     assert errors.max() <= 0.005 + 1e-6 and len(errors) == len(rf.hand["times"])
     assert Task.from_dict(free.to_dict()).path.pace == "free"
+    moved = task("free", 0.02)
+    again = predict(moved, model, warm_start=rf)
+    assert again.success and again.solver["warm_start"]
+    assert_constraints_hold(model, moved, again)
+    assert_on_segments(moved, again)
 
 
 def test_a_target_span_measures_the_distance_to_its_segment():
