@@ -26,8 +26,8 @@ BODY_DISPLAYS = [
 
 PATH_PACES = [          # the task file's path "pace" (docs/formats.md)
     ('GIVEN', "Given pace", "Constant speed along the curve from its start to its end time"),
-    ('FREE', "Free pace", "Along each of the curve's segments at the pace the prediction chooses: faster to solve; "
-                          "on a finely divided curve close to the given pace"),
+    ('FREE', "Free pace", "Along the curve at the pace the prediction chooses, segment by segment (the curve thinned "
+                          "to its straight runs within a quarter of the tolerance): faster to solve"),
 ]
 
 

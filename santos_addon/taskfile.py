@@ -102,6 +102,32 @@ def problems(s: TaskSettings, reach_m: float) -> list[str]:
     return out
 
 
+# at a free pace the curve's points are thinned to those that keep the polyline within this fraction of the
+# tolerance of the curve, and the tolerance sent shrinks by as much: the grip stays within the tolerance of the
+# drawn curve, and the longer segments leave it more room to choose its pace (a free pace is free along a segment)
+FREE_PACE_SIMPLIFY = 0.25
+
+
+def _simplified(pts: np.ndarray, eps: float) -> np.ndarray:
+    """Indices of the points that keep the polyline within eps (m) of all of `pts` (Ramer-Douglas-Peucker)."""
+    keep = np.zeros(len(pts), bool)
+    keep[[0, -1]] = True
+    stack = [(0, len(pts) - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i < 2:
+            continue
+        a, d = pts[i], pts[j] - pts[i]
+        inner = pts[i + 1:j] - a
+        s = np.clip(inner @ d / max(float(d @ d), 1e-24), 0.0, 1.0)
+        dist = np.linalg.norm(inner - s[:, None] * d, axis=1)
+        k = int(np.argmax(dist))
+        if dist[k] > eps:
+            keep[i + 1 + k] = True
+            stack += [(i, i + 1 + k), (i + 1 + k, j)]
+    return np.flatnonzero(keep)
+
+
 def _path(s: TaskSettings) -> dict | None:
     if s.path_points is None:
         return None
@@ -112,7 +138,11 @@ def _path(s: TaskSettings) -> dict | None:
     arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
     t0, t1 = s.path_times
     times = t0 + (t1 - t0) * arc / arc[-1]        # constant speed along the curve
-    return {"times": [float(t) for t in times], "points": pts.tolist(), "tolerance": s.tolerance, "pace": s.path_pace}
+    tolerance = s.tolerance
+    if s.path_pace == "free":
+        kept = _simplified(pts, FREE_PACE_SIMPLIFY * s.tolerance)
+        pts, times, tolerance = pts[kept], times[kept], (1.0 - FREE_PACE_SIMPLIFY) * s.tolerance
+    return {"times": [float(t) for t in times], "points": pts.tolist(), "tolerance": tolerance, "pace": s.path_pace}
 
 
 def build_task(s: TaskSettings) -> dict:

@@ -83,6 +83,29 @@ def test_a_good_task_has_no_problems_and_the_solver_accepts_it(tmp_path):
     assert len(task.loads) == 2 and task.duration == 2.0
 
 
+def test_a_free_pace_curve_is_thinned_within_its_tolerance():
+    """At a free pace the curve's tessellated points are thinned to a polyline within a quarter of the tolerance
+    of every one of them, and the tolerance sent is three quarters: the grip then stays within the tolerance of the
+    drawn curve. A straight run becomes one segment; at the given pace every point stays, with its time."""
+    from solver import Task
+    arc = np.linspace(0.0, np.pi / 2, 49)
+    line = np.column_stack([np.full(25, 0.45), -np.linspace(0.2, 0.0, 25), np.full(25, 0.3)])
+    bend = np.column_stack([0.3 + 0.15 * np.cos(arc), 0.15 * np.sin(arc), np.full_like(arc, 0.3)])
+    pts = np.vstack([line, bend[1:]])            # 24 segments straight, then on into a quarter circle of 15 cm
+    given = build_task(_settings(path_points=pts, path_times=(0.0, 2.0), tolerance=0.004))
+    free = build_task(_settings(path_points=pts, path_times=(0.0, 2.0), tolerance=0.004, path_pace="free"))
+    assert len(given["path"]["points"]) == len(pts) and given["path"]["tolerance"] == 0.004
+    kept = np.asarray(free["path"]["points"])
+    assert 4 < len(kept) < 20 and free["path"]["tolerance"] == pytest.approx(0.003)
+    assert np.linalg.norm(kept[1] - kept[0]) >= 0.2                   # the straight run (20 cm): in one segment
+    seg_a, seg_d = kept[:-1], np.diff(kept, axis=0)
+    s = np.clip(np.einsum("psk,sk->ps", pts[:, None] - seg_a[None], seg_d) / np.sum(seg_d ** 2, axis=1), 0.0, 1.0)
+    off = np.linalg.norm(pts[:, None] - seg_a[None] - s[..., None] * seg_d[None], axis=2).min(axis=1)
+    assert off.max() <= 0.001 + 1e-12
+    assert np.all(np.isin(free["path"]["times"], given["path"]["times"]))
+    assert Task.from_dict(free).path.pace == "free"
+
+
 def test_the_service_reports_the_solvers_own_error(tmp_path):
     task = build_task(_settings())
     task["duration"] = -1.0                                      # invalid, caught by the solver
