@@ -87,8 +87,11 @@ class SampleKernels:
         grip = T[:3, :3] @ view.end_effector + T[:3, 3]
         off = grip - target[:3]                                   # from the span's centre
         along = ca.dot(target[4:7], off)                          # along its unit direction (zero for a point)
-        past = ca.fmax(0, ca.fabs(along) - target[7])             # beyond its ends
-        d = (ca.sumsqr(off) - along ** 2 + past ** 2) * target[3]     # squared distance / tolerance^2
+        half = target[7]
+        # the squared part beyond its ends, as selections (which the compiled kernels' vector lanes know, batched.py;
+        # fmax and fabs would leave the kernel scalar)
+        past2 = ca.if_else(along > half, (along - half) ** 2, ca.if_else(along < -half, (along + half) ** 2, 0))
+        d = (ca.sumsqr(off) - along ** 2 + past2) * target[3]     # squared distance / tolerance^2
         self._w, self._loads, self._body, self._tau, self._c, self._effort = w, loads, body, tau, c, effort
         self._q_hand, self._target, self._d = q_hand, target, d
         self._n = n
