@@ -92,8 +92,8 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--compare", type=Path)
     ap.add_argument("--reaches", type=int, default=0, metavar="K",
-                    help=f"only the path against the waypoints, over the 3 s reach and K (at most "
-                         f"{len(REACH_OFFSETS)}) others with the middle point moved about 2 cm")
+                    help=f"only the paths (given and free pace) against the waypoints, over the 3 s reach and K "
+                         f"(at most {len(REACH_OFFSETS)}) others with the middle point moved about 2 cm")
     args = ap.parse_args()
     trees = [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else [])
     if args.reaches:

@@ -560,7 +560,8 @@ def test_path_curve_and_force_direction_become_solver_inputs(santos, scene):
     t = Task.from_dict(task)                  # the solver accepts it
     assert t.path is not None and len(t.loads) == 2 and t.path.pace == "given"
     st.path_pace = 'FREE'                     # the panel's pace reaches the task file
-    assert Task.from_dict(taskfile.build_task(ops.task_settings(ob, bpy.context.evaluated_depsgraph_get()))).path.pace == "free"
+    free = taskfile.build_task(ops.task_settings(ob, bpy.context.evaluated_depsgraph_get()))
+    assert Task.from_dict(free).path.pace == "free"
 
 
 def test_unregister_removes_handlers_and_menus(santos):
