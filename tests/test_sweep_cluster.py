@@ -173,8 +173,9 @@ def test_existing_cluster_through_scheduler_survives_a_killed_worker(tmp_path):
                 while not busy and time.monotonic() < deadline + 120:
                     busy = {a: keys for a, keys in probe.processing().items() if keys}
                     time.sleep(0.05)
-            victim, in_flight = next(iter(busy.items()))
-            _kill(workers[int(names[victim][1:])])
+                victim, in_flight = next(iter(busy.items()))
+                killed_at = time.time()
+                _kill(workers[int(names[victim][1:])])
             lines += sweep.stderr.readlines()
             sweep.wait(timeout=600)
         finally:
@@ -188,9 +189,10 @@ def test_existing_cluster_through_scheduler_survives_a_killed_worker(tmp_path):
         recs = records(out)
         assert len(recs) == 6 and all((out / rec["result_file"]).exists() for rec in recs.values())
         assert "6 of 6 cases finished (6 with a motion" in text
-        for key in in_flight:                          # its case was solved again, by the surviving worker
+        for key in in_flight:     # its cases solved again by the surviving worker, but one it finished before it died
             rec = recs[key.removeprefix("santos-case-")]
-            assert rec["status"] == "ok" and rec["solve"]["worker"] != victim
+            assert rec["status"] == "ok"
+            assert rec["solve"]["worker"] != victim or rec["solve"]["finished"] <= killed_at, rec["solve"]
     finally:
         for proc in (*workers, scheduler):
             _kill(proc)
