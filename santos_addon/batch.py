@@ -132,6 +132,7 @@ def setup_task_scene(task: Task, result: dict, rig_path: Path | None = None) -> 
     st = ob.santos
     st.task_name = task.name
     st.duration, st.time_step = task.duration, task.time_step
+    st.control_points_auto, st.control_points = task.options.control_points_auto, task.options.control_points
     mat = _flat_material("Santos marker", MARKER)
 
     def world(p) -> Vector:

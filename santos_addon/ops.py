@@ -83,7 +83,8 @@ def task_settings(ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph | None = 
         targets=targets,
         path_points=path_points, path_times=(round(st.path_start, 6), round(st.path_end, 6)),
         path_pace=st.path_pace.lower(), mass=st.mass, force=force,
-        moment=moment, objective=st.objective, control_points=st.control_points, tolerance=round(st.tolerance, 9),
+        moment=moment, objective=st.objective,
+        control_points="auto" if st.control_points_auto else st.control_points, tolerance=round(st.tolerance, 9),
         rest_to_rest=st.rest_to_rest, multistart=st.multistart, max_iterations=st.max_iterations,
         rig=None if st.body_name else st.rig_file or None, body=built_body(ob))
 

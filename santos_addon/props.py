@@ -141,7 +141,11 @@ class SANTOS_PG_task(bpy.types.PropertyGroup):
         ('effort', "Effort", "Minimise the integral of the squared torques as fractions of their limits"),
     ])
     show_options: BoolProperty(name="Solver options", default=False)
-    control_points: IntProperty(name="Control points", min=4, max=30, default=8,
+    control_points_auto: BoolProperty(
+        name="Automatic control points", default=True,
+        description="8 control points, or more where a path at the given pace needs them to be followed within "
+                    "its tolerance (the solver chooses)")
+    control_points: IntProperty(name="Control points", min=4, max=40, default=8,
                                 description="B-spline control points per joint")
     tolerance: FloatProperty(name="Hand tolerance", unit='LENGTH', min=1e-5, max=0.05, default=0.001, precision=4,
                              description="How close the grip point must get to each target")

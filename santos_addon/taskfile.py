@@ -36,7 +36,7 @@ class TaskSettings:
     force: np.ndarray = field(default_factory=lambda: np.zeros(3))     # N, root frame, at the grip
     moment: np.ndarray = field(default_factory=lambda: np.zeros(3))    # N m, root frame
     objective: str = "metabolic"
-    control_points: int = 8
+    control_points: int | str = "auto"       # a count, or "auto": the solver's choice (8, more for a given pace)
     tolerance: float = 0.001          # m
     rest_to_rest: bool = True
     multistart: int = 1
@@ -164,7 +164,8 @@ def build_task(s: TaskSettings) -> dict:
         "time_step": float(s.time_step),
         "waypoints": [{"time": float(t.time), "position": [float(x) for x in t.position]} for t in placed],
         "loads": loads,
-        "options": {"objective": s.objective, "control_points": int(s.control_points),
+        "options": {"objective": s.objective,
+                    "control_points": s.control_points if s.control_points == "auto" else int(s.control_points),
                     "tolerance": float(s.tolerance), "rest_to_rest": bool(s.rest_to_rest),
                     "multistart": int(s.multistart), "max_iterations": int(s.max_iterations)},
     }

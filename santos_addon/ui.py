@@ -142,7 +142,11 @@ class SANTOS_PT_options(_RigPanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         st = santos_armature(context).santos
         col = self.layout.column()
-        for name in ("control_points", "tolerance", "rest_to_rest", "multistart", "max_iterations"):
+        col.prop(st, "control_points_auto")
+        row = col.row()
+        row.active = not st.control_points_auto
+        row.prop(st, "control_points")
+        for name in ("tolerance", "rest_to_rest", "multistart", "max_iterations"):
             col.prop(st, name)
 
 

@@ -107,3 +107,10 @@ class BSpline:
         kkt = np.block([[A.T @ A, C.T], [C, np.zeros((m, m))]])
         rhs = np.vstack([A.T @ values, np.asarray(exact_values, float)])
         return T @ np.linalg.lstsq(kkt, rhs, rcond=None)[0][:T.shape[1]]
+
+    def fit_error(self, t: np.ndarray, values: np.ndarray, rest: bool = False) -> float:
+        """The largest distance over the samples between `values` (len(t), columns) and their least-squares fit in
+        this space (fit(t, values, rest)), in the values' unit: how closely profiles of this many control points
+        can follow them."""
+        values = np.asarray(values, float)
+        return float(np.max(np.linalg.norm(self.basis(t) @ self.fit(t, values, rest=rest) - values, axis=1)))

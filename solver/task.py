@@ -10,21 +10,25 @@ Validation errors name the field and the problem.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .bspline import BSpline
 from .checks import number
 from .fileio import read_json
 
-__all__ = ["TaskError", "Waypoint", "Path3", "TaskLoad", "Options", "AssessmentSettings", "Task", "SCHEMA"]
+__all__ = ["TaskError", "Waypoint", "Path3", "TaskLoad", "Options", "AssessmentSettings", "Task", "SCHEMA",
+           "auto_control_points"]
 
 SCHEMA = "santos-task/1"
 OBJECTIVES = ("metabolic", "effort")
 HESSIANS = ("exact", "limited-memory")
 PACES = ("given", "free")              # a path's pace: Path3
+AUTO = "auto"                          # options.control_points chosen by the task: auto_control_points()
+AUTO_CONTROL_POINTS = tuple(range(8, 41, 2))    # the counts auto_control_points() tries, fewest first
 
 
 class TaskError(ValueError):
@@ -108,7 +112,7 @@ class Options:
     """Solver options; see docs/formats.md."""
 
     objective: str = "metabolic"
-    control_points: int = 8
+    control_points: int = 8                # the count used; with control_points_auto, Task.pace_control_points()
     tolerance: float = 0.001
     rest_to_rest: bool = True
     multistart: int = 1
@@ -116,6 +120,7 @@ class Options:
     hessian: str = "exact"
     seed: int = 0
     coarse_samples: int | None = None      # None: coarse_grid()'s default for the control points
+    control_points_auto: bool = False      # control_points chosen by the task ("auto" in a document, its default)
 
     def coarse_grid(self) -> int:
         """Samples of the first solve's coarse grid (0: none): coarse_samples if given, else 11 samples per 8
@@ -129,7 +134,25 @@ class Options:
 
 
 COARSE_SAMPLES = 11   # the coarse grid of the paper's tasks (8 control points): Options.coarse_grid()
-_OPTION_FIELDS = set(Options.__dataclass_fields__)
+_OPTION_FIELDS = set(Options.__dataclass_fields__) - {"control_points_auto"}
+
+
+def auto_control_points(path: Path3 | None, times: np.ndarray, duration: float, tolerance: float,
+                        rest: bool) -> int:
+    """Control points for a task whose document leaves them to it ("auto"): the paper's 8, or for a path at its
+    given pace the fewest of AUTO_CONTROL_POINTS whose spline fits the path's own time law p(t) at the samples it
+    holds within its tolerance (m), the most where none does. A spline that cannot follow the hand's time law in
+    space cannot follow it through the joints either: a 3 s reach at a 5 mm tolerance took 1270 iterations to
+    696 J with 8 control points, and 95 + 30 to 401.6 J with 20 (docs/performance.md). A free pace predicts its
+    own time law, so it keeps the paper's count."""
+    if path is None or path.pace != "given":
+        return AUTO_CONTROL_POINTS[0]
+    t = times[(times >= path.times[0] - 1e-9) & (times <= path.times[-1] + 1e-9)]
+    p = path.at(t)
+    for n in AUTO_CONTROL_POINTS:
+        if BSpline(duration, n).fit_error(t, p, rest=rest) <= tolerance:
+            return n
+    return AUTO_CONTROL_POINTS[-1]
 
 
 @dataclass(frozen=True)
@@ -203,7 +226,6 @@ class Task:
 
     def for_body(self, body: Any) -> Task:
         """This task for one body of the family (its rig file and other bodies dropped)."""
-        from dataclasses import replace
         return replace(self, body=body, bodies=(), model=None)
 
     def rig_path(self) -> Path | None:
@@ -254,11 +276,20 @@ class Task:
         if bodies and (body is not None or model is not None):
             raise TaskError("give 'bodies' (each predicted in turn) without 'body' or 'model'")
         duration, dt = _timing(d)
-        return cls(name=name, duration=duration, time_step=dt, waypoints=_waypoints(d["waypoints"], duration),
+        task = cls(name=name, duration=duration, time_step=dt, waypoints=_waypoints(d["waypoints"], duration),
                    path=_path(d.get("path"), duration), loads=_loads(d.get("loads", [])),
                    initial_posture=_posture(d.get("initial_posture")), options=_options(d.get("options", {})),
                    assessment=AssessmentSettings.from_dict(d.get("assessment"), duration), model=model,
                    body=body, bodies=bodies, description=description, source=source)
+        if task.options.control_points_auto:
+            task = replace(task, options=replace(task.options, control_points=task.pace_control_points()))
+        return task
+
+    def pace_control_points(self) -> int:
+        """The control points this task's path needs at its pace (auto_control_points; 8 without a path)."""
+        path = self.path
+        tol = self.options.tolerance if path is None or path.tolerance is None else path.tolerance
+        return auto_control_points(path, self.times, self.duration, tol, self.options.rest_to_rest)
 
     def to_dict(self) -> dict:
         """The task as a JSON-ready document (the form from_dict reads)."""
@@ -285,6 +316,8 @@ class Task:
             p = self.initial_posture
             d["initial_posture"] = dict(p) if isinstance(p, dict) else list(p)
         d["options"] = dict(self.options.__dict__)
+        if d["options"].pop("control_points_auto"):
+            d["options"]["control_points"] = AUTO
         d["assessment"] = self.assessment.to_dict()
         return d
 
@@ -389,6 +422,14 @@ def _posture(raw: Any) -> tuple[float, ...] | dict[str, float] | None:
                     "joint name -> angle (rad)")
 
 
+def _control_points(v: Any) -> int:
+    if v == AUTO:
+        return AUTO_CONTROL_POINTS[0]               # Task.from_dict sets the count: Task.pace_control_points()
+    if isinstance(v, str):
+        raise TaskError(f"options.control_points must be an integer or {json.dumps(AUTO)}, got {json.dumps(v)}")
+    return _int(v, "options.control_points", 4)
+
+
 def _options(raw: Any) -> Options:
     o = _obj(raw, "options", _OPTION_FIELDS)
     objective = o.get("objective", "metabolic")
@@ -402,7 +443,7 @@ def _options(raw: Any) -> Options:
         raise TaskError("options.rest_to_rest must be true or false")
     return Options(
         objective=objective,
-        control_points=_int(o.get("control_points", 8), "options.control_points", 4),
+        control_points=_control_points(o.get("control_points", AUTO)),
         tolerance=_num(o.get("tolerance", 0.001), "options.tolerance", positive=True),
         rest_to_rest=rest,
         multistart=_int(o.get("multistart", 1), "options.multistart", 1),
@@ -411,4 +452,5 @@ def _options(raw: Any) -> Options:
         seed=_int(o.get("seed", 0), "options.seed", 0),
         coarse_samples=None if o.get("coarse_samples") is None
         else _int(o["coarse_samples"], "options.coarse_samples", 0),
+        control_points_auto=o.get("control_points", AUTO) == AUTO,
     )

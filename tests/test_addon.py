@@ -562,6 +562,11 @@ def test_path_curve_and_force_direction_become_solver_inputs(santos, scene):
     st.path_pace = 'FREE'                     # the panel's pace reaches the task file
     free = taskfile.build_task(ops.task_settings(ob, bpy.context.evaluated_depsgraph_get()))
     assert Task.from_dict(free).path.pace == "free"
+    # the control points: left to the solver by default (as many as the given pace needs), or the panel's count
+    assert task["options"]["control_points"] == "auto" and t.options.control_points_auto
+    st.control_points_auto, st.control_points = False, 11
+    fixed = taskfile.build_task(ops.task_settings(ob, bpy.context.evaluated_depsgraph_get()))
+    assert fixed["options"]["control_points"] == 11 and Task.from_dict(fixed).options.control_points == 11
 
 
 def test_unregister_removes_handlers_and_menus(santos):
@@ -783,6 +788,7 @@ def test_changing_the_body_rebuilds_the_rig_and_keeps_the_task(santos, scene):
     ob = add_santos(santos)
     empties = set_targets(ob, santos, mass=2.0, name="reach for all")
     ob.santos.objective, ob.santos.control_points, ob.santos.force = 'effort', 7, (0.0, 5.0, 0.0)
+    ob.santos.control_points_auto = False
     rig_id, name = ob.santos.rig_id, ob.name
     st = ob.santos
     st.body_kind, st.body_sex, st.body_percentile = 'PERCENTILE', 'male', 95.0
@@ -792,6 +798,7 @@ def test_changing_the_body_rebuilds_the_rig_and_keeps_the_task(santos, scene):
     st = new.santos
     assert st.body_name == "male-95" and [t.object for t in st.targets] == empties
     assert (st.mass, st.objective, st.control_points, st.task_name) == (2.0, 'effort', 7, "reach for all")
+    assert not st.control_points_auto
     assert tuple(st.force) == pytest.approx((0.0, 5.0, 0.0))
     bodies = [c for c in bpy.data.objects if c.parent == new]        # the human body: one mesh, a material per bone
     assert len(bodies) == 1 and sorted(m["santos_bone"] for m in bodies[0].data.materials if "santos_bone" in m) == \

@@ -47,6 +47,8 @@ def write(tmp_path: Path, doc: dict | str, name: str = "task.json") -> Path:
     (lambda d: d["loads"][0].update(weight=3), r"loads\[0\]: unknown field 'weight'"),
     (lambda d: d["options"].update(objective="comfort"), r"options\.objective must be one of metabolic, effort"),
     (lambda d: d["options"].update(control_points=3), r"options\.control_points must be at least 4"),
+    (lambda d: d["options"].update(control_points="Auto"),
+     r"options\.control_points must be an integer or \"auto\", got \"Auto\""),
     (lambda d: d["options"].update(tolerance=-0.001), r"options\.tolerance must be positive"),
     (lambda d: d["options"].update(rest_to_rest="yes"), r"options\.rest_to_rest must be true or false"),
     (lambda d: d["options"].update(coarse_samples=-1), r"options\.coarse_samples must be at least 0, got -1"),
@@ -67,6 +69,50 @@ def test_task_round_trip():
     task = Task.from_file(EXAMPLE)
     assert Task.from_dict(task.to_dict()).to_dict() == task.to_dict()
     assert len(task.times) == 51 and task.times[-1] == 2.0
+
+
+def test_control_points_left_to_the_task_follow_the_paths_pace():
+    """options.control_points "auto" (the default): the paper's 8, or for a path at its given pace the fewest whose
+    spline fits the path's time law within its tolerance (a tighter tube, more of them); a free pace and a
+    waypoint task keep 8; a count given is kept. The document keeps "auto", so a sweep that changes the path or
+    its tolerance gets the count its case needs."""
+    from solver.bspline import BSpline
+    from solver.task import AUTO_CONTROL_POINTS
+
+    def reach(tolerance: float | None = 0.005, pace: str = "given", **options) -> Task:
+        d = copy.deepcopy(BASE)
+        d.update(duration=3.0)
+        d["options"] = {k: v for k, v in d["options"].items() if k != "control_points"} | options
+        a, b = d["waypoints"][0]["position"], d["waypoints"][-1]["position"]
+        mid = [(x + y) / 2 + (0.05 if i == 2 else 0.0) for i, (x, y) in enumerate(zip(a, b))]
+        d["waypoints"] = [{"time": 0.0, "position": a}, {"time": 3.0, "position": b}]
+        if tolerance is not None:
+            d["path"] = {"times": [0.0, 1.5, 3.0], "points": [a, mid, b], "tolerance": tolerance, "pace": pace}
+        return Task.from_dict(d)
+
+    assert reach(None).options.control_points == 8 and reach(None).options.control_points_auto
+    assert reach(pace="free").options.control_points == 8
+    given = reach(control_points=12).options
+    assert given.control_points == 12 and not given.control_points_auto
+    counts = [reach(tol).options.control_points for tol in (0.01, 0.005, 0.003)]
+    assert counts[0] > 8 and counts[0] < counts[1] < counts[2] <= AUTO_CONTROL_POINTS[-1]
+    task = reach(0.005)
+    n = task.options.control_points
+    t, p = task.times, task.path.at(task.times)
+    assert BSpline(3.0, n).fit_error(t, p, rest=True) <= 0.005 < BSpline(3.0, n - 2).fit_error(t, p, rest=True)
+    assert task.to_dict()["options"]["control_points"] == "auto"
+    assert Task.from_dict(task.to_dict()).options == task.options
+    assert reach(0.001).options.control_points == AUTO_CONTROL_POINTS[-1]      # no count fits: the most
+
+
+def test_validate_notes_too_few_control_points_for_a_given_pace(tmp_path):
+    d = copy.deepcopy(BASE)
+    a, b = d["waypoints"][0]["position"], d["waypoints"][-1]["position"]
+    d["path"] = {"times": [0.0, 2.0], "points": [a, b], "tolerance": 0.002}
+    for count, noted in ((8, True), ("auto", False)):
+        d["options"]["control_points"] = count
+        r = run("validate", str(write(tmp_path, d)))
+        assert r.returncode == 0 and ("note: options.control_points 8 is fewer" in r.stdout) == noted, r.stdout
 
 
 def test_validate_command(tmp_path):

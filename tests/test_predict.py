@@ -217,6 +217,28 @@ def test_path_and_via_point(model):
     assert np.linalg.norm(hand - line, axis=1).max() <= 0.01 + 1e-6
 
 
+def test_a_given_pace_path_gets_the_control_points_its_pace_needs(model):
+    """A path at its given pace with the control points left to the task ("auto"): more than the paper's 8 where
+    the spline must follow the path's time law (here 10), and the motion follows the path within its tolerance.
+    With 6 control points the spline can barely follow that pace: the optimiser fights for feasibility, and the
+    motion's energy is inflated by a third (206.8 J in 479 iterations, against 154.5 J in 186 with 10)."""
+    a, b, c = [0.30, 0.0, 0.30], [0.34, 0.12, 0.32], [0.35, 0.25, 0.25]
+
+    def task(control_points: int | str) -> Task:
+        return Task.from_dict(small_task(path={"times": [0.0, 0.5, 1.0], "points": [a, b, c], "tolerance": 0.005},
+                                         waypoints=[{"time": 0.0, "position": a}, {"time": 1.0, "position": c}],
+                                         options={"control_points": control_points}))
+
+    auto, six = task("auto"), task(6)
+    assert auto.options.control_points == 10
+    ra, r6 = predict(auto, model), predict(six, model)
+    assert ra.success and r6.success and ra.solver["control_points"] == 10
+    assert_constraints_hold(model, auto, ra)
+    hand = np.asarray(ra.hand["path"])
+    assert np.linalg.norm(hand - auto.path.at(ra.times), axis=1).max() <= 0.005 + 1e-6
+    assert ra.total_J < 0.85 * r6.total_J
+
+
 def test_a_free_pace_path_keeps_the_grip_on_the_polyline_at_a_pace_of_its_own(model):
     """pace "free": every sample's grip within tolerance of its segment (recomputed here from the result's motion),
     the ends met, the energy no higher than with the given pace (a relaxation of it), and the grip really off the

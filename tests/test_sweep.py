@@ -57,6 +57,24 @@ def test_grid_and_zip_make_every_case_with_its_values_applied():
     assert [c.values for c in z.cases[::2]] == [(0.2, 1), (0.3, 5)]
 
 
+def test_a_sweep_over_the_paths_tolerance_gives_each_case_the_control_points_its_pace_needs():
+    """With the control points left to the task ("auto"), each case's count comes from its own path: a tighter tube
+    needs more; an axis may also set the count or "auto"; the time estimate uses the count of each case."""
+    from solver.sweep.run import estimate_case_s
+    task = copy.deepcopy(TASK)
+    task.update(duration=3.0, time_step=0.04)
+    task["waypoints"][-1]["time"] = 3.0
+    task["options"] = {"control_points": "auto"}
+    a, b = task["waypoints"][0]["position"], task["waypoints"][-1]["position"]
+    task["path"] = {"times": [0.0, 3.0], "points": [a, b], "tolerance": 0.01}
+    s = sweep(task=task, bodies=["female-5"], axes={"path.tolerance": [0.01, 0.005, 0.002]})
+    counts = [c.control_points for c in s.cases]
+    assert counts[0] < counts[1] < counts[2] and all(c.task["options"]["control_points"] == "auto" for c in s.cases)
+    assert estimate_case_s(s.cases[2]) > estimate_case_s(s.cases[0])
+    s = sweep(axes={"options.control_points": [6, "auto"]}, bodies=["female-5"])
+    assert [c.control_points for c in s.cases] == [6, 8]
+
+
 def test_duration_scales_the_task_times():
     s = sweep(axes={"duration": [0.5, 2.0]})
     short = next(c for c in s.cases if c.values == (0.5,))

@@ -39,7 +39,7 @@ def default_workers() -> int:
 
 def estimate_case_s(case: Case) -> float:
     """A rough solve time of one case on one core (s): proportional to its samples and control points."""
-    return SECONDS_PER_SAMPLE * case.samples * case.task["options"]["control_points"] / 8
+    return SECONDS_PER_SAMPLE * case.samples * case.control_points / 8
 
 
 def plan(sweep: Sweep, out: Path | None = None, workers: int | None = None) -> str:

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ..fileio import read_json
-from ..task import SCHEMA as TASK_SCHEMA
+from ..task import AUTO, SCHEMA as TASK_SCHEMA
 from ..task import Task, TaskError
 
 __all__ = ["SCHEMA", "SweepError", "Sweep", "Case", "Accommodation", "parse_path", "case_id"]
@@ -104,6 +104,11 @@ class Case:
     @property
     def samples(self) -> int:
         return int(round(self.task["duration"] / self.task["time_step"])) + 1
+
+    @property
+    def control_points(self) -> int:
+        """Its spline's control points: the task's, or those its path's pace needs ("auto": task.py)."""
+        return self.shape[1]
 
 
 @dataclass(frozen=True)
@@ -357,7 +362,7 @@ def _check_value(path: str, value: Any, base: dict) -> None:
     if isinstance(old, bool) or isinstance(value, bool):
         ok = isinstance(old, bool) == isinstance(value, bool)
     elif isinstance(old, number):
-        ok = isinstance(value, number)
+        ok = isinstance(value, number) or value == AUTO and path == "options.control_points"
     elif isinstance(old, list) and old and all(isinstance(o, number) and not isinstance(o, bool) for o in old):
         ok = isinstance(value, list) and len(value) == len(old) and all(
             isinstance(v, number) and not isinstance(v, bool) for v in value)
