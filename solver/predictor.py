@@ -18,6 +18,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -125,6 +126,11 @@ class Predictor:
     def _predict(self, task: Task | BoundTask, progress: Progress | None, warm_start: Any,
                  assessment: bool, preview: Preview | None = None) -> Result:
         t_start = time.perf_counter()
+        if isinstance(warm_start, Result) and warm_start.control_points is not None:
+            # an automatic count kept while it follows the path: the old solver state then carries over
+            n = len(warm_start.control_points)
+            task = replace(task, task=task.task.keeping_control_points(n)) if isinstance(task, BoundTask) \
+                else task.keeping_control_points(n)
         # a warm re-solve checks the reach from the previous motion's postures (a few steps instead of searches)
         near = (warm_start.times, warm_start.q) if isinstance(warm_start, Result) and warm_start.q is not None \
             and len(warm_start.times) > 1 else None

@@ -29,6 +29,7 @@ HESSIANS = ("exact", "limited-memory")
 PACES = ("given", "free")              # a path's pace: Path3
 AUTO = "auto"                          # options.control_points chosen by the task: auto_control_points()
 AUTO_CONTROL_POINTS = tuple(range(8, 41, 2))    # the counts auto_control_points() tries, fewest first
+AUTO_KEEP = 1.25       # auto_control_points keeps a preferred count while its fit is within this many tolerances
 
 
 class TaskError(ValueError):
@@ -138,21 +139,29 @@ _OPTION_FIELDS = set(Options.__dataclass_fields__) - {"control_points_auto"}
 
 
 def auto_control_points(path: Path3 | None, times: np.ndarray, duration: float, tolerance: float,
-                        rest: bool) -> int:
+                        rest: bool, prefer: int | None = None) -> int:
     """Control points for a task whose document leaves them to it ("auto"): the paper's 8, or for a path at its
     given pace the fewest of AUTO_CONTROL_POINTS whose spline fits the path's own time law p(t) at the samples it
     holds within its tolerance (m), the most where none does. A spline that cannot follow the hand's time law in
     space cannot follow it through the joints either: a 3 s reach at a 5 mm tolerance took 1270 iterations to
     696 J with 8 control points, and 95 + 30 to 401.6 J with 20 (docs/performance.md). A free pace predicts its
-    own time law, so it keeps the paper's count."""
+    own time law, so it keeps the paper's count.
+
+    `prefer` (a warm re-solve's previous count) is kept while its fit is within AUTO_KEEP tolerances and it is at
+    most two steps above the fewest: a count changed by a small edit of the path would start the re-solve from the
+    old motion's control points only, without its solver state."""
     if path is None or path.pace != "given":
         return AUTO_CONTROL_POINTS[0]
     t = times[(times >= path.times[0] - 1e-9) & (times <= path.times[-1] + 1e-9)]
     p = path.at(t)
-    for n in AUTO_CONTROL_POINTS:
-        if BSpline(duration, n).fit_error(t, p, rest=rest) <= tolerance:
-            return n
-    return AUTO_CONTROL_POINTS[-1]
+
+    def error(n: int) -> float:
+        return BSpline(duration, n).fit_error(t, p, rest=rest)
+    fewest = next((n for n in AUTO_CONTROL_POINTS if error(n) <= tolerance), AUTO_CONTROL_POINTS[-1])
+    if prefer in AUTO_CONTROL_POINTS and prefer != fewest and prefer <= fewest + 4 \
+            and error(prefer) <= AUTO_KEEP * tolerance:
+        return prefer
+    return fewest
 
 
 @dataclass(frozen=True)
@@ -285,11 +294,21 @@ class Task:
             task = replace(task, options=replace(task.options, control_points=task.pace_control_points()))
         return task
 
-    def pace_control_points(self) -> int:
-        """The control points this task's path needs at its pace (auto_control_points; 8 without a path)."""
+    def pace_control_points(self, prefer: int | None = None) -> int:
+        """The control points this task's path needs at its pace (auto_control_points, which keeps `prefer` while
+        it follows the pace closely enough; 8 without a path)."""
         path = self.path
         tol = self.options.tolerance if path is None or path.tolerance is None else path.tolerance
-        return auto_control_points(path, self.times, self.duration, tol, self.options.rest_to_rest)
+        return auto_control_points(path, self.times, self.duration, tol, self.options.rest_to_rest, prefer)
+
+    def keeping_control_points(self, previous: int) -> Task:
+        """This task with an automatic count kept at `previous` (a warm re-solve's) where auto_control_points
+        prefers it; itself otherwise."""
+        if not self.options.control_points_auto:
+            return self
+        n = self.pace_control_points(prefer=previous)
+        return self if n == self.options.control_points else replace(self, options=replace(self.options,
+                                                                                           control_points=n))
 
     def to_dict(self) -> dict:
         """The task as a JSON-ready document (the form from_dict reads)."""

@@ -103,6 +103,12 @@ def test_control_points_left_to_the_task_follow_the_paths_pace():
     assert task.to_dict()["options"]["control_points"] == "auto"
     assert Task.from_dict(task.to_dict()).options == task.options
     assert reach(0.001).options.control_points == AUTO_CONTROL_POINTS[-1]      # no count fits: the most
+    # a warm re-solve's count is kept while it follows the pace within AUTO_KEEP tolerances, two steps at most above
+    tighter = reach(0.0049)
+    assert tighter.options.control_points == n + 2
+    assert tighter.keeping_control_points(n).options.control_points == n
+    assert tighter.keeping_control_points(n + 10).options.control_points == n + 2
+    assert reach(0.0049, control_points=12).keeping_control_points(n).options.control_points == 12
 
 
 def test_validate_notes_too_few_control_points_for_a_given_pace(tmp_path):

@@ -221,10 +221,12 @@ def test_a_given_pace_path_gets_the_control_points_its_pace_needs(model):
     """A path at its given pace with the control points left to the task ("auto"): more than the paper's 8 where
     the spline must follow the path's time law (here 10), and the motion follows the path within its tolerance.
     With 6 control points the spline can barely follow that pace: the optimiser fights for feasibility, and the
-    motion's energy is inflated by a third (206.8 J in 479 iterations, against 154.5 J in 186 with 10)."""
-    a, b, c = [0.30, 0.0, 0.30], [0.34, 0.12, 0.32], [0.35, 0.25, 0.25]
+    motion's energy is inflated by a third (206.8 J in 479 iterations, against 154.5 J in 186 with 10). A warm
+    re-solve after an edit keeps the count while it still follows the pace closely enough."""
+    a, b = [0.30, 0.0, 0.30], [0.34, 0.12, 0.32]
 
-    def task(control_points: int | str) -> Task:
+    def task(control_points: int | str, dy: float = 0.0) -> Task:
+        c = [0.35, 0.25 + dy, 0.25]
         return Task.from_dict(small_task(path={"times": [0.0, 0.5, 1.0], "points": [a, b, c], "tolerance": 0.005},
                                          waypoints=[{"time": 0.0, "position": a}, {"time": 1.0, "position": c}],
                                          options={"control_points": control_points}))
@@ -237,6 +239,15 @@ def test_a_given_pace_path_gets_the_control_points_its_pace_needs(model):
     hand = np.asarray(ra.hand["path"])
     assert np.linalg.norm(hand - auto.path.at(ra.times), axis=1).max() <= 0.005 + 1e-6
     assert ra.total_J < 0.85 * r6.total_J
+    # the end moved 8 cm: a cold solve would take 14, but a warm re-solve keeps the 10 that still follow the pace
+    # within AUTO_KEEP tolerances, so it starts from the old solver state, not from control points alone
+    moved = task("auto", 0.08)
+    assert moved.options.control_points == 14
+    again = predict(moved, model, warm_start=ra)
+    assert again.success and again.solver["control_points"] == 10 \
+        and again.solver["warm_start"].startswith("duals")
+    hand = np.asarray(again.hand["path"])
+    assert np.linalg.norm(hand - moved.path.at(again.times), axis=1).max() <= 0.005 + 1e-6
 
 
 def test_a_free_pace_path_keeps_the_grip_on_the_polyline_at_a_pace_of_its_own(model):
