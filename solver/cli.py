@@ -193,7 +193,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     print(f"{args.task}: valid task {task.name!r}: {len(task.waypoints)} waypoints"
           f"{', a path' if task.path else ''}, {len(task.loads)} loads, {len(task.times)} samples over "
           f"{task.duration:g} s, every target reachable by model {model.name}")
-    if task.path is not None and task.options.control_points < task.pace_control_points():
+    if task.path is not None and task.path.pace == "given" and task.options.control_points < task.pace_control_points():
         print(f"note: options.control_points {task.options.control_points} is fewer than the path's given pace needs "
               f"({task.pace_control_points()}) for the spline to follow its time law within the tolerance: the "
               f"solve will be slow and the motion's energy inflated. Leave the count out (\"auto\") or use a free "

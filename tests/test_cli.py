@@ -115,10 +115,10 @@ def test_validate_notes_too_few_control_points_for_a_given_pace(tmp_path):
     d = copy.deepcopy(BASE)
     a, b = d["waypoints"][0]["position"], d["waypoints"][-1]["position"]
     d["path"] = {"times": [0.0, 2.0], "points": [a, b], "tolerance": 0.002}
-    for count, noted in ((8, True), ("auto", False)):
-        d["options"]["control_points"] = count
+    for count, pace, noted in ((8, "given", True), ("auto", "given", False), (6, "free", False)):
+        d["options"]["control_points"], d["path"]["pace"] = count, pace
         r = run("validate", str(write(tmp_path, d)))
-        assert r.returncode == 0 and ("note: options.control_points 8 is fewer" in r.stdout) == noted, r.stdout
+        assert r.returncode == 0 and ("note: options.control_points" in r.stdout) == noted, r.stdout
 
 
 def test_validate_command(tmp_path):
