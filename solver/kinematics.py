@@ -16,8 +16,8 @@ from .model import Model
 from .params import View, layout, symbolic, values
 
 __all__ = [
-    "dh_transform", "frames_sx", "forward_kinematics", "point_position", "jacobian", "end_effector_position",
-    "as_joint_array", "joint_centres", "link_motions", "grip_and_jacobian",
+    "dh_transform", "frames_sx", "forward_kinematics", "point_position", "jacobian", "jacobians",
+    "end_effector_position", "as_joint_array", "joint_centres", "link_motions", "grip_and_jacobian",
 ]
 
 
@@ -152,6 +152,14 @@ def jacobian(model: Model, q: Any, link: int, point: Any = (0.0, 0.0, 0.0)) -> n
         raise ValueError("jacobian takes one posture q of shape (n,)")
     _, J = _point_function(model, link)(q2[0], p, values(model))
     return np.array(J)
+
+
+def jacobians(model: Model, q: Any, link: int, point: Any = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """jacobian() at each of postures q (samples, n), in one mapped evaluation: (samples, 6, link)."""
+    link, p = _check_link(model, link), _check_point(point)
+    q2, _ = as_joint_array(model, q)
+    (_, J) = _evaluate(_point_function(model, link), q2, p, values(model))
+    return J.reshape(6, q2.shape[0], link).transpose(1, 0, 2)          # horzcat of each sample's 6 x link
 
 
 def end_effector_position(model: Model, q: Any) -> np.ndarray:

@@ -216,3 +216,13 @@ def test_jacobian_against_finite_differences(model, rng):
         W = (R1 - R0) / (2 * h) @ forward_kinematics(model, q)[21][:3, :3].T       # skew(angular velocity)
         assert np.allclose(J[3:, i], [W[2, 1], W[0, 2], W[1, 0]], atol=1e-7)
     assert jacobian(model, q, 9).shape == (6, 9)
+
+
+
+def test_jacobians_of_many_postures_equal_each_postures_own(model, rng):
+    from solver.kinematics import jacobians
+    Q = rng.uniform(model.lower, model.upper, (5, model.n_dof))
+    J = jacobians(model, Q, 21, model.end_effector)
+    assert J.shape == (5, 6, 21)
+    assert all(np.array_equal(J[k], jacobian(model, q, 21, model.end_effector)) for k, q in enumerate(Q))
+    assert jacobians(model, Q, 9).shape == (5, 6, 9)

@@ -10,7 +10,7 @@ import numpy as np
 from ..bind import BoundTask
 from ..bspline import BSpline
 from ..ik import Hold, holding_posture, posture_for
-from ..kinematics import end_effector_position, jacobian
+from ..kinematics import end_effector_position, jacobians
 from ..result import Result
 from ..task import TaskError
 
@@ -164,8 +164,8 @@ def onto_targets(bound: BoundTask, spline: BSpline, P: np.ndarray) -> np.ndarray
         if beyond.max() <= 1e-9:
             break
         scale = np.clip(beyond, 0.0, None) / np.maximum(beyond + aim, 1e-12)     # the part of each offset to close
-        A = np.vstack([jacobian(model, qk, n, model.end_effector)[:3] @ np.kron(B[k], eye)
-                       for k, qk in enumerate(B @ P)])
+        J = jacobians(model, B @ P, n, model.end_effector)[:, :3]       # (targets, 3, n)
+        A = np.einsum("kc,kij->kicj", B, J).reshape(3 * len(B), ncp * n)  # d grip_k / d P[c, j]
         size = np.linalg.norm(A, 2)
         rows = [A] + [1e3 * size * t for t in ties]          # the ties, weighted to hold (to rounding)
         if damping:
