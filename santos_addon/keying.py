@@ -200,6 +200,7 @@ def apply_result(ob: bpy.types.Object, result: Any, scene: bpy.types.Scene | Non
     st.status = str(solver.get("status", ""))
     st.wall_time = float(solver.get("wall_time_s", 0.0))
     st.iterations = int(solver.get("iterations", 0))
+    st.control_points_used = int(solver.get("control_points", 0))
     st.last_error = ""
     st.peaks.clear()
     peak = np.max(a["ratio"], axis=0)

@@ -226,8 +226,8 @@ def _copy_settings(src: bpy.types.PropertyGroup, dst: bpy.types.PropertyGroup, s
             setattr(dst, key, getattr(src, key))
 
 
-RESULT_FIELDS = {"result_text", "total_J", "status", "wall_time", "iterations", "peaks", "has_ergonomics", "capable",
-                 "rula_max", "rula_action_level", "l5s1_peak_N", "l5s1_band", "last_error"}
+RESULT_FIELDS = {"result_text", "total_J", "status", "wall_time", "iterations", "control_points_used", "peaks",
+                 "has_ergonomics", "capable", "rula_max", "rula_action_level", "l5s1_peak_N", "l5s1_band", "last_error"}
 
 
 def rebuild_for_body(context: bpy.types.Context, ob: bpy.types.Object, body: Body | None) -> bpy.types.Object:

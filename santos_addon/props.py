@@ -161,6 +161,8 @@ class SANTOS_PG_task(bpy.types.PropertyGroup):
     status: StringProperty(name="Status")
     wall_time: FloatProperty(name="Solve time", unit='TIME_ABSOLUTE')
     iterations: IntProperty(name="Iterations")
+    control_points_used: IntProperty(name="Control points used",
+                                     description="The B-spline control points per joint of the last prediction")
     peaks: CollectionProperty(type=SANTOS_PG_peak)
     show_heat: BoolProperty(name="Torque heat map", default=True, update=_heat_toggled,
                             description="Colour bones and body by torque as a fraction of the joint's limit")

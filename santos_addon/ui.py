@@ -165,6 +165,7 @@ class SANTOS_PT_result(_Panel, bpy.types.Panel):
         col = layout.column(align=True)
         col.label(text=f"Metabolic energy: {st.total_J:.1f} J")
         col.label(text=f"Solver: {st.status}, {st.iterations} iterations, {st.wall_time:.1f} s")
+        col.label(text=f"{st.control_points_used} control points per joint")
         if st.has_ergonomics:
             box = layout.box()
             box.label(text=f"RULA maximum {st.rula_max}, action level {st.rula_action_level}")

@@ -165,6 +165,7 @@ def test_prediction_keys_the_motion_on_every_sample(predicted, model):
     scene = bpy.context.scene
     res = json.loads(ob.santos.result_text.as_string())
     assert res["solver"]["success"] and ob.santos.total_J == pytest.approx(res["metabolic"]["total_J"])
+    assert ob.santos.control_points_used == res["solver"]["control_points"] == 8       # automatic: waypoints only
     action = ob.animation_data.action
     assert action.name == "curl"
     fps = scene.render.fps / scene.render.fps_base
