@@ -128,6 +128,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
         task, model = _load(args.task)
     except (TaskError, RigError) as e:
         return _error("invalid_task", str(e), EXIT_INVALID, quiet)
+    if (note := _pace_note(task)) is not None and not quiet:
+        print(note, file=sys.stderr, flush=True)
     if task.bodies:
         return _error("invalid_task", f"the task lists {len(task.bodies)} bodies: predict it for each with the batch "
                       "(blender --command santos predict), or give it one 'body'", EXIT_INVALID, quiet)
@@ -182,6 +184,15 @@ def cmd_predict(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _pace_note(task: Task) -> str | None:
+    """A note where the task's control points are too few for its path's given pace (Task.pace_control_points)."""
+    if task.path is None or task.path.pace != "given" or task.options.control_points >= task.pace_control_points():
+        return None
+    return (f"note: options.control_points {task.options.control_points} is fewer than the path's given pace needs "
+            f"({task.pace_control_points()}) for the spline to follow its time law within the tolerance: the solve "
+            f"will be slow and the motion's energy inflated. Leave the count out (\"auto\") or use a free pace.")
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
     try:
         task, model = _load(args.task)
@@ -193,11 +204,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
     print(f"{args.task}: valid task {task.name!r}: {len(task.waypoints)} waypoints"
           f"{', a path' if task.path else ''}, {len(task.loads)} loads, {len(task.times)} samples over "
           f"{task.duration:g} s, every target reachable by model {model.name}")
-    if task.path is not None and task.path.pace == "given" and task.options.control_points < task.pace_control_points():
-        print(f"note: options.control_points {task.options.control_points} is fewer than the path's given pace needs "
-              f"({task.pace_control_points()}) for the spline to follow its time law within the tolerance: the "
-              f"solve will be slow and the motion's energy inflated. Leave the count out (\"auto\") or use a free "
-              f"pace.")
+    if (note := _pace_note(task)) is not None:
+        print(note)
     return EXIT_OK
 
 

@@ -119,6 +119,11 @@ def test_validate_notes_too_few_control_points_for_a_given_pace(tmp_path):
         d["options"]["control_points"], d["path"]["pace"] = count, pace
         r = run("validate", str(write(tmp_path, d)))
         assert r.returncode == 0 and ("note: options.control_points" in r.stdout) == noted, r.stdout
+    d["options"]["control_points"], d["path"]["pace"] = 8, "given"            # predict notes it too, on stderr
+    d["waypoints"][1]["position"] = [0.0, -0.9, 0.3]                         # (unreachable: it stops before solving)
+    r = run("predict", str(write(tmp_path, d)), "-o", str(tmp_path / "out.json"))
+    assert r.returncode == 2 and "note: options.control_points 8 is fewer" in r.stderr, r.stderr
+    assert not (tmp_path / "out.json").exists()
 
 
 def test_validate_command(tmp_path):
