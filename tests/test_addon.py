@@ -357,6 +357,7 @@ def test_renaming_the_armature_during_a_solve_keys_the_result_on_it(santos, scen
     ob = add_santos(santos)
     set_targets(ob, santos, targets=[(0.0, (0.30, 0.0, 0.30)), (1.0, (0.35, 0.25, 0.25))], name="renamed reach")
     ob.santos.duration, ob.santos.time_step, ob.santos.control_points = 1.0, 0.05, 6
+    ob.santos.control_points_auto = False
     job, key = ops.start_prediction(bpy.context, ob)
     ob.name = "Santos renamed while solving"
     job.wait()
@@ -393,6 +394,7 @@ def test_one_solver_process_per_session_restarted_after_it_dies(santos, scene):
     ob = add_santos(santos)
     set_targets(ob, santos, targets=[(0.0, (0.30, 0.0, 0.30)), (1.0, (0.35, 0.25, 0.25))], name="reach")
     ob.santos.duration, ob.santos.time_step, ob.santos.control_points = 1.0, 0.05, 6
+    ob.santos.control_points_auto = False
     assert bpy.ops.santos.predict() == {'FINISHED'}
     svc = ops.solver_service()
     pid, starts = svc.proc.pid, svc.starts
@@ -437,6 +439,7 @@ def test_live_mode_repredicts_when_a_target_moves(santos, scene):
     ob = add_santos(santos)
     empties = set_targets(ob, santos, targets=[(0.0, (0.30, 0.0, 0.30)), (1.0, (0.35, 0.25, 0.25))], name="live")
     ob.santos.duration, ob.santos.time_step, ob.santos.control_points = 1.0, 0.05, 6
+    ob.santos.control_points_auto = False
     ob.santos.live = True
     assert ob.santos.live_state == 'WAITING' and bpy.app.timers.is_registered(live.tick)
     _tick_until(santos, ob, lambda: ob.santos.live_state == 'UP_TO_DATE')
