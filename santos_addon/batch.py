@@ -160,6 +160,7 @@ def setup_task_scene(task: Task, result: dict, rig_path: Path | None = None) -> 
         bpy.context.collection.objects.link(cob)
         st.path_curve, st.path_start, st.path_end = cob, task.path.times[0], task.path.times[-1]
         st.path_pace = task.path.pace.upper()
+        st.path_tolerance = task.path.tolerance if task.path.tolerance is not None else task.options.tolerance
     to_world = ob.matrix_world.to_3x3()
     for load in result.get("loads", []):
         if load["at_grip"]:

@@ -82,7 +82,7 @@ def task_settings(ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph | None = 
         name=st.task_name or "task", duration=round(st.duration, 6), time_step=round(st.time_step, 6),
         targets=targets,
         path_points=path_points, path_times=(round(st.path_start, 6), round(st.path_end, 6)),
-        path_pace=st.path_pace.lower(), mass=st.mass, force=force,
+        path_pace=st.path_pace.lower(), path_tolerance=round(st.path_tolerance, 9), mass=st.mass, force=force,
         moment=moment, objective=st.objective,
         control_points="auto" if st.control_points_auto else st.control_points, tolerance=round(st.tolerance, 9),
         rest_to_rest=st.rest_to_rest, multistart=st.multistart, max_iterations=st.max_iterations,

@@ -122,6 +122,8 @@ class SANTOS_PG_task(bpy.types.PropertyGroup):
                                 description="Optional curve the grip follows between the path's start and end")
     path_pace: EnumProperty(name="Pace", default='GIVEN', items=PATH_PACES,
                             description="How fast the grip moves along the path")
+    path_tolerance: FloatProperty(name="Path tolerance", unit='LENGTH', min=1e-4, max=0.05, default=0.005,
+                                  precision=4, description="How close the grip must follow the path")
     path_start: FloatProperty(name="Path start", unit='TIME_ABSOLUTE', min=0.0, default=0.0)
     path_end: FloatProperty(name="Path end", unit='TIME_ABSOLUTE', min=0.0, default=2.0)
     duration: FloatProperty(name="Duration", unit='TIME_ABSOLUTE', min=0.0, default=2.0, precision=2)

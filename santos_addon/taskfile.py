@@ -32,6 +32,7 @@ class TaskSettings:
     path_points: np.ndarray | None = None      # (k, 3) m, root frame: a curve followed between path_times
     path_times: tuple[float, float] = (0.0, 0.0)
     path_pace: str = "given"          # "given": constant speed along the curve; "free": along each segment, predicted
+    path_tolerance: float = 0.005     # m: how close the grip follows the path
     mass: float = 0.0                 # kg, held in the grip
     force: np.ndarray = field(default_factory=lambda: np.zeros(3))     # N, root frame, at the grip
     moment: np.ndarray = field(default_factory=lambda: np.zeros(3))    # N m, root frame
@@ -99,6 +100,8 @@ def problems(s: TaskSettings, reach_m: float) -> list[str]:
         out.append("The hand force and moment must be numbers.")
     if not 0 < s.tolerance < 0.1:
         out.append("The hand tolerance must be between 0 and 100 mm.")
+    if s.path_points is not None and not 0 < s.path_tolerance < 0.1:
+        out.append("The path tolerance must be between 0 and 100 mm.")
     return out
 
 
@@ -138,10 +141,10 @@ def _path(s: TaskSettings) -> dict | None:
     arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
     t0, t1 = s.path_times
     times = t0 + (t1 - t0) * arc / arc[-1]        # constant speed along the curve
-    tolerance = s.tolerance
+    tolerance = s.path_tolerance
     if s.path_pace == "free":
-        kept = _simplified(pts, FREE_PACE_SIMPLIFY * s.tolerance)
-        pts, times, tolerance = pts[kept], times[kept], (1.0 - FREE_PACE_SIMPLIFY) * s.tolerance
+        kept = _simplified(pts, FREE_PACE_SIMPLIFY * tolerance)
+        pts, times, tolerance = pts[kept], times[kept], (1.0 - FREE_PACE_SIMPLIFY) * tolerance
     return {"times": [float(t) for t in times], "points": pts.tolist(), "tolerance": tolerance, "pace": s.path_pace}
 
 

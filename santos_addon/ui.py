@@ -125,6 +125,7 @@ class SANTOS_PT_task(_RigPanel, bpy.types.Panel):
             row.prop(st, "path_start", text="From")
             row.prop(st, "path_end", text="To")
             layout.prop(st, "path_pace", expand=True)
+            layout.prop(st, "path_tolerance", text="Tolerance")
         layout.label(text="Hand load:")
         layout.prop(st, "mass")
         layout.prop(st, "force_arrow")

@@ -568,6 +568,8 @@ def test_path_curve_and_force_direction_become_solver_inputs(santos, scene):
     assert Task.from_dict(free).path.pace == "free"
     # the control points: left to the solver by default (as many as the given pace needs), or the panel's count
     assert task["options"]["control_points"] == "auto" and t.options.control_points_auto
+    # the path's own tolerance (5 mm by default), apart from the targets' (1 mm)
+    assert task["path"]["tolerance"] == pytest.approx(0.005) and task["options"]["tolerance"] == pytest.approx(0.001)
     st.control_points_auto, st.control_points = False, 11
     fixed = taskfile.build_task(ops.task_settings(ob, bpy.context.evaluated_depsgraph_get()))
     assert fixed["options"]["control_points"] == 11 and Task.from_dict(fixed).options.control_points == 11

@@ -69,6 +69,8 @@ def _settings(**kw) -> TaskSettings:
      "'Far' is 2.00 m from Santos's waist"),
     ({"targets": [Target("A", 0.0, np.array([0.4, 0.0, 0.3])), Target("#2", 2.0, None)]}, "has no object"),
     ({"mass": float("nan")}, "held mass"),
+    ({"path_points": np.array([[0.4, -0.15, 0.3], [0.15, 0.4, 0.3]]), "path_times": (0.0, 2.0),
+      "path_tolerance": 0.0}, "path tolerance must be between 0 and 100 mm"),
 ])
 def test_task_problems_in_plain_words(change, words):
     found = problems(_settings(**change), 1.35)
@@ -92,8 +94,8 @@ def test_a_free_pace_curve_is_thinned_within_its_tolerance():
     line = np.column_stack([np.full(25, 0.45), -np.linspace(0.2, 0.0, 25), np.full(25, 0.3)])
     bend = np.column_stack([0.3 + 0.15 * np.cos(arc), 0.15 * np.sin(arc), np.full_like(arc, 0.3)])
     pts = np.vstack([line, bend[1:]])            # 24 segments straight, then on into a quarter circle of 15 cm
-    given = build_task(_settings(path_points=pts, path_times=(0.0, 2.0), tolerance=0.004))
-    free = build_task(_settings(path_points=pts, path_times=(0.0, 2.0), tolerance=0.004, path_pace="free"))
+    given = build_task(_settings(path_points=pts, path_times=(0.0, 2.0), path_tolerance=0.004))
+    free = build_task(_settings(path_points=pts, path_times=(0.0, 2.0), path_tolerance=0.004, path_pace="free"))
     assert len(given["path"]["points"]) == len(pts) and given["path"]["tolerance"] == 0.004
     kept = np.asarray(free["path"]["points"])
     assert 4 < len(kept) < 20 and free["path"]["tolerance"] == pytest.approx(0.003)
