@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -138,11 +139,20 @@ COARSE_SAMPLES = 11   # the coarse grid of the paper's tasks (8 control points):
 _OPTION_FIELDS = set(Options.__dataclass_fields__) - {"control_points_auto"}
 
 
-def auto_control_points(path: Path3 | None, times: np.ndarray, duration: float, tolerance: float,
+@lru_cache(maxsize=256)
+def _pace_fit_error(path: Path3, duration: float, n_samples: int, n: int, rest: bool) -> float:
+    """How closely a spline of n control points follows a path's time law p(t) at the task's samples that the path
+    holds (m; BSpline.fit_error). Cached: Live mode builds the same task at every timer step."""
+    times = np.linspace(0.0, duration, n_samples)
+    t = times[(times >= path.times[0] - 1e-9) & (times <= path.times[-1] + 1e-9)]
+    return BSpline(duration, n).fit_error(t, path.at(t), rest=rest)
+
+
+def auto_control_points(path: Path3 | None, duration: float, n_samples: int, tolerance: float,
                         rest: bool, prefer: int | None = None) -> int:
     """Control points for a task whose document leaves them to it ("auto"): the paper's 8, or for a path at its
     given pace the fewest of AUTO_CONTROL_POINTS whose spline fits the path's own time law p(t) at the samples it
-    holds within its tolerance (m), the most where none does. A spline that cannot follow the hand's time law in
+    holds (of n_samples over duration, s) within its tolerance (m), the most where none does. A spline that cannot follow the hand's time law in
     space cannot follow it through the joints either: a 3 s reach at a 5 mm tolerance took 1270 iterations to
     696 J with 8 control points, and 95 + 30 to 401.6 J with 20 (docs/performance.md). A free pace predicts its
     own time law, so it keeps the paper's count.
@@ -152,11 +162,9 @@ def auto_control_points(path: Path3 | None, times: np.ndarray, duration: float, 
     old motion's control points only, without its solver state."""
     if path is None or path.pace != "given":
         return AUTO_CONTROL_POINTS[0]
-    t = times[(times >= path.times[0] - 1e-9) & (times <= path.times[-1] + 1e-9)]
-    p = path.at(t)
 
     def error(n: int) -> float:
-        return BSpline(duration, n).fit_error(t, p, rest=rest)
+        return _pace_fit_error(path, duration, n_samples, n, rest)
     fewest = next((n for n in AUTO_CONTROL_POINTS if error(n) <= tolerance), AUTO_CONTROL_POINTS[-1])
     if prefer in AUTO_CONTROL_POINTS and prefer != fewest and prefer <= fewest + 4 \
             and error(prefer) <= AUTO_KEEP * tolerance:
@@ -299,7 +307,7 @@ class Task:
         it follows the pace closely enough; 8 without a path)."""
         path = self.path
         tol = self.options.tolerance if path is None or path.tolerance is None else path.tolerance
-        return auto_control_points(path, self.times, self.duration, tol, self.options.rest_to_rest, prefer)
+        return auto_control_points(path, self.duration, len(self.times), tol, self.options.rest_to_rest, prefer)
 
     def keeping_control_points(self, previous: int) -> Task:
         """This task with an automatic count kept at `previous` (a warm re-solve's) where auto_control_points
