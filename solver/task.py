@@ -152,10 +152,10 @@ def auto_control_points(path: Path3 | None, duration: float, n_samples: int, tol
                         rest: bool, prefer: int | None = None) -> int:
     """Control points for a task whose document leaves them to it ("auto"): the paper's 8, or for a path at its
     given pace the fewest of AUTO_CONTROL_POINTS whose spline fits the path's own time law p(t) at the samples it
-    holds (of n_samples over duration, s) within its tolerance (m), the most where none does. A spline that cannot follow the hand's time law in
-    space cannot follow it through the joints either: a 3 s reach at a 5 mm tolerance took 1270 iterations to
-    696 J with 8 control points, and 95 + 30 to 401.6 J with 20 (docs/performance.md). A free pace predicts its
-    own time law, so it keeps the paper's count.
+    holds (of n_samples over duration, s) within its tolerance (m), the most where none does. A spline that cannot
+    follow the hand's time law in space cannot follow it through the joints either: a 3 s reach at a 5 mm
+    tolerance took 1270 iterations to 696 J with 8 control points, and 95 + 30 to 401.6 J with 20
+    (docs/performance.md). A free pace predicts its own time law, so it keeps the paper's count.
 
     `prefer` (a warm re-solve's previous count) is kept while its fit is within AUTO_KEEP tolerances and it is at
     most two steps above the fewest: a count changed by a small edit of the path would start the re-solve from the
