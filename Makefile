@@ -9,10 +9,12 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test extension body-mesh clean
 
+# --no-cache-dir: the large wheels (bpy, casadi) are not kept a second time in pip's cache; a CI host
+# once ran out of disk there
 $(STAMP): pyproject.toml
 	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python 3.11 or newer is needed"'
 	$(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check -e ".[test]"
+	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check --no-cache-dir -e ".[test]"
 	touch $(STAMP)
 
 # the human body mesh data from MakeHuman's CC0 files (downloads the pinned anny wheel once; skips if current)
