@@ -3,18 +3,22 @@
 re-solves from its result after the end target moved up 2 cm and 5 cm and after the load grew 20 %, each with
 the time to its coarse preview where the tree has previews. With --compare TREE the same in another checkout, in
 turn, so both see the same machine load. Where the tree hands over a full-grid draft after the preview, its time
-is printed too, with the iterations per phase ("p N": the preview way of the race to the motion, N iterations; "<" where it won). As in the solver service, the re-solves' problems are built after
-the cold solve (Predictor.prepare_warm, where the tree has it), before the re-solves are timed. The kernels
-follow SANTOS_KERNELS (ocp/compiled.py) in both trees.
+is printed too, with the iterations per phase ("p N": the preview way of the race to the motion, N iterations;
+"<" where it won). As in the solver service, the re-solves' problems are built after the cold solve
+(Predictor.prepare_warm, where the tree has it), before the re-solves are timed. The kernels follow SANTOS_KERNELS
+(ocp/compiled.py) in both trees. --path adds the 3 s reach along its path at the given pace, its control points
+automatic (bench_scaling.py's "path, auto"), whose end moves with the path's last point: Live mode on a path.
 
-    python bench/bench_warm.py [--examples biceps_curl_1kg,...] [--compare TREE]
+    python bench/bench_warm.py [--examples biceps_curl_1kg,...] [--path] [--compare TREE]
 Not a test: it prints figures; docs/performance.md records them.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -27,8 +31,9 @@ import numpy as np
 sys.path.insert(0, sys.argv[1])
 from solver.predictor import Predictor
 from solver.task import Task
-name = sys.argv[2]
-d = json.load(open(os.path.join(sys.argv[1], "solver", "examples", name + ".json")))
+name = os.path.basename(sys.argv[2]).removesuffix(".json")       # an example's name, or a task file's path
+d = json.load(open(sys.argv[2] if sys.argv[2].endswith(".json") else
+                   os.path.join(sys.argv[1], "solver", "examples", name + ".json")))
 p = Predictor()
 has_preview = "preview" in inspect.signature(p.predict).parameters
 seen = []   # (time, stage) of each preview handed over
@@ -51,6 +56,8 @@ for label, kind, x in (("end +2 cm", "wp", 0.02), ("end +5 cm", "wp", 0.05), ("l
     d2 = copy.deepcopy(d)
     if kind == "wp":
         d2["waypoints"][-1]["position"][1] += x
+        if "path" in d2:
+            d2["path"]["points"][-1][1] += x
     else:
         for l in d2["loads"]:
             l["mass"] = l.get("mass", 0.0) * x
@@ -65,11 +72,19 @@ for label, kind, x in (("end +2 cm", "wp", 0.02), ("end +5 cm", "wp", 0.05), ("l
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--examples", default="biceps_curl_1kg,biceps_curl_25kg,lever_pull_10N,lever_pull_500N")
+    ap.add_argument("--path", action="store_true", help="also the 3 s reach along its path (bench_scaling.py)")
     ap.add_argument("--compare", type=Path)
     args = ap.parse_args()
+    names = args.examples.split(",") if args.examples else []
+    if args.path:
+        sys.path.insert(0, str(ROOT / "bench"))
+        from bench_scaling import reach_tasks
+        task = Path(tempfile.mkdtemp()) / "reach_3s_path.json"
+        task.write_text(json.dumps(reach_tasks()["path, auto"]))
+        names.append(str(task))
     print(f"{'tree':<6} {'example':<17} {'solve':<11} {'wall s':>7} {'preview':>7} {'draft':>7} {'iters':>6} "
           f"{'per phase':>12} {'J':>9} ok")
-    for name in args.examples.split(","):
+    for name in names:
         for label, tree in [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else []):
             out = subprocess.run([sys.executable, "-c", CHILD, str(tree), name, label], capture_output=True, text=True,
                                  check=True)

@@ -330,6 +330,34 @@ def test_warm_resolve_after_the_path_moved_follows_the_new_path(model):
     assert np.linalg.norm(hand - moved.path.at(again.times), axis=1).max() <= 0.005 + 1e-6
 
 
+@pytest.mark.parametrize("rest, fixed", [(True, False), (True, True), (False, True), (False, False)])
+def test_a_path_correction_step_is_the_damped_least_squares_step_keeping_the_ties(rest, fixed):
+    """onto_targets' damped step for a path (the ties as shared unknowns, the normal equations) against least
+    squares with the ties as heavily weighted rows and the damping as rows, its formulation before."""
+    from solver.ocp.guess import _damped_step
+
+    rng = np.random.default_rng(7)
+    ncp, n, damping = 7, 3, 1e-3
+    A = rng.normal(size=(30, ncp * n))
+    rhs = rng.normal(size=30)
+    step = _damped_step(A, rhs, ncp, n, rest, fixed, damping)
+    if rest:
+        assert np.array_equal(step[0], step[1]) and np.array_equal(step[-2], step[-1])
+    if fixed:
+        assert not step[0].any()
+    size = np.linalg.norm(A, 2)
+    ties = []
+    for a, b in ((0, 1), (ncp - 2, ncp - 1)) if rest else ():
+        row = np.zeros((n, ncp * n))
+        row[:, a * n:(a + 1) * n], row[:, b * n:(b + 1) * n] = -np.eye(n), np.eye(n)
+        ties.append(row)
+    if fixed:
+        ties.append(np.eye(n, ncp * n))
+    M = np.vstack([A] + [1e6 * size * t for t in ties] + [np.sqrt(damping) * size * np.eye(ncp * n)])
+    reference = np.linalg.lstsq(M, np.r_[rhs, np.zeros(M.shape[0] - 30)], rcond=None)[0].reshape(ncp, n)
+    assert np.allclose(step, reference, rtol=0, atol=1e-8 * np.abs(reference).max())
+
+
 def test_effort_objective_fixed_start_and_multistart(model):
     fixed = predict(Task.from_dict(small_task()), model)
     q0 = fixed.q[0]

@@ -166,13 +166,14 @@ def onto_targets(bound: BoundTask, spline: BSpline, P: np.ndarray) -> np.ndarray
         scale = np.clip(beyond, 0.0, None) / np.maximum(beyond + aim, 1e-12)     # the part of each offset to close
         J = jacobians(model, B @ P, n, model.end_effector)[:, :3]       # (targets, 3, n)
         A = np.einsum("kc,kij->kicj", B, J).reshape(3 * len(B), ncp * n)  # d grip_k / d P[c, j]
-        size = np.linalg.norm(A, 2)
-        rows = [A] + [1e3 * size * t for t in ties]          # the ties, weighted to hold (to rounding)
         if damping:
-            rows.append(np.sqrt(damping) * size * np.eye(A.shape[1]))
-        M = np.vstack(rows)
-        rhs = np.r_[(r * scale[:, None]).ravel(), np.zeros(M.shape[0] - A.shape[0])]
-        step = np.linalg.lstsq(M, rhs, rcond=None)[0].reshape(ncp, n)
+            step = _damped_step(A, (r * scale[:, None]).ravel(), ncp, n, opts.rest_to_rest,
+                                bound.q_init is not None, damping)
+        else:
+            size = np.linalg.norm(A, 2)
+            M = np.vstack([A] + [1e3 * size * t for t in ties])     # the ties, weighted to hold (to rounding)
+            rhs = np.r_[(r * scale[:, None]).ravel(), np.zeros(M.shape[0] - A.shape[0])]
+            step = np.linalg.lstsq(M, rhs, rcond=None)[0].reshape(ncp, n)
         for _ in range(4):
             r_new, beyond_new = misses(P + step)
             if beyond_new.max() < beyond.max():
@@ -182,3 +183,30 @@ def onto_targets(bound: BoundTask, spline: BSpline, P: np.ndarray) -> np.ndarray
             break
         P, r, beyond = P + step, r_new, beyond_new
     return pinned(P, bound.q_init, opts.rest_to_rest)
+
+
+def _damped_step(A: np.ndarray, rhs: np.ndarray, ncp: int, n: int, rest: bool, fixed_start: bool,
+                 damping: float) -> np.ndarray:
+    """(ncp, n) rad: argmin |A s - rhs|^2 + damping |A|_2^2 |s|^2 over the steps s (A's columns: c * n + j) that
+    keep the rest ties (control points 0 and 1 move together, and the last two) and, with a fixed start posture,
+    control point 0: the ties as shared unknowns, the normal equations solved. On a 3 s path (77 targets, 18
+    control points) a correction of six steps takes 0.04 s, where least squares with the ties as heavily weighted
+    rows took 0.16 s, to steps within 1e-5 rad of its (docs/performance.md)."""
+    group = np.arange(ncp)
+    if rest:
+        group[1], group[-1] = 0, ncp - 2
+    groups = [g for g in np.unique(group) if not (fixed_start and g == 0)]
+    A3 = A.reshape(A.shape[0], ncp, n)
+    AZ = np.concatenate([A3[:, group == g, :].sum(axis=1) for g in groups], axis=1)     # (rows, groups * n)
+    counts = np.repeat([np.count_nonzero(group == g) for g in groups], n).astype(float)
+    G = AZ.T @ AZ
+    v = np.ones(A.shape[1])
+    for _ in range(30):                                       # |A|_2^2 by power iteration on A^T A
+        v = A.T @ (A @ v)
+        size2 = np.linalg.norm(v)
+        v /= size2
+    y = np.linalg.solve(G + np.diag(damping * size2 * counts), AZ.T @ rhs)
+    step = np.zeros((ncp, n))
+    for k, g in enumerate(groups):
+        step[group == g] = y[k * n:(k + 1) * n]
+    return step
