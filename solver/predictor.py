@@ -303,16 +303,23 @@ class Predictor:
         def run(phase: str, nlp: NLP, state: PhaseState | None, P: np.ndarray,
                 clock: int | None = None) -> tuple[np.ndarray, dict] | None:
             """One phase's IPOPT solve (from P, or a warm phase's own start) and its preview hand-over. clock: the
-            race's clock at the phase's start, where it is one of the race's ways (None if it is not); returns None
-            where the race stopped it."""
-            way = "preview" if phase == "from_preview" else "draft"
+            race's clock at the phase's start, where it is one of the race's ways (None if it is not; the coarse
+            preview's iterations count race.share each); returns None where the race stopped it."""
+            way = "preview" if phase in ("from_preview", "coarse") else "draft"
             beaten = False                                      # the race stopped this phase
+
+            def at(it: int) -> int:
+                """The race's clock at this phase's iteration `it`."""
+                assert clock is not None and race is not None
+                return clock + (int(np.ceil(it * race.share)) if phase == "coarse" else it)
 
             def report(it: int, f: float, infeasibility: Callable[[], float]) -> bool:
                 if clock is not None and race is not None:
-                    if way == "draft" and clock + it >= RACE_AFTER:
+                    if way == "draft" and at(it) >= RACE_AFTER:
                         race.go.set()
-                    if race.beaten(way, clock + it):
+                    if phase in ("coarse", "draft"):
+                        race.reached(phase, at(it - 1))        # IPOPT's iteration it - 1 (its first report: 0)
+                    if race.beaten(way, at(it)):
                         nonlocal beaten
                         beaten = True
                         return False
@@ -331,19 +338,33 @@ class Predictor:
             else:                  # a warm full grid (or its draft) starts from the corrected old motion
                 start = P_start if (state is not None and phase in ("draft", "full")) else \
                     P_coarse if (state is not None and phase == "coarse") else P
-            P, stats, stopped, end = nlp.solve(bound.model, start, params, bound.load_parameters, bound.q_init,
-                                               report, (state.lam_x, state.lam_g) if state is not None else None, x0)
-            states[phase] = PhaseState(self._spec(bound, nlp.N), layout(bound.model).key, *end)
-            phase_iterations[phase] = int(stats.get("iter_count", 0))
+            ordered = clock is not None and race is not None and phase in ("coarse", "draft")
+            try:
+                P, stats, stopped, end = nlp.solve(bound.model, start, params, bound.load_parameters, bound.q_init,
+                                                   report, (state.lam_x, state.lam_g) if state is not None else None,
+                                                   x0)
+                states[phase] = PhaseState(self._spec(bound, nlp.N), layout(bound.model).key, *end)
+                phase_iterations[phase] = int(stats.get("iter_count", 0))
+                if ordered and not stopped and not self._cancel.is_set():
+                    race.handed(phase, at(phase_iterations[phase]))
+            finally:
+                if ordered:
+                    race.handed(phase, float("inf"))           # no hand-over (a no-op after the one above)
             if stopped and beaten and not self._cancel.is_set():
+                if phase == "coarse":                          # not a preview's start for the next re-solve
+                    states.pop("coarse", None)
                 return None                                    # the other way reached the motion first
             if stopped or self._cancel.is_set():
                 raise PredictionCancelled("the solve was stopped on request")
-            if phase == "draft" and beside is not None:        # the coarse preview is handed over first
-                coarse_done.wait()
+            shown = True
+            if phase == "draft" and beside is not None:        # the coarse preview first, unless it comes later
+                if race is None or race.coarse_first(self._cancel):
+                    coarse_done.wait()
                 if beside.failed is not None:
                     raise beside.failed
-            if phase in ("coarse", "draft") and preview is not None and not preview(P, stats, phase):
+            elif phase == "coarse" and ordered:
+                shown = race.coarse_first(self._cancel)
+            if shown and phase in ("coarse", "draft") and preview is not None and not preview(P, stats, phase):
                 self._cancel.set()
                 raise PredictionCancelled("the solve was stopped on request")
             return P, stats
@@ -357,16 +378,19 @@ class Predictor:
             # the previous solve's state, and the structured linear solver and the compiled kernels leave the
             # second core free (docs/performance.md). That thread then races the draft to the motion, on the full
             # grid from the preview's whole state (resampled onto the full grid).
-            race = _Race() if problems.get("from_preview") is not None else None
+            race = _Race(coarse_share(phases[0][1], problems["from_preview"])) \
+                if problems.get("from_preview") is not None else None
 
             def second() -> None:
                 try:
-                    done = run(*phases[0], P)
+                    done = run(*phases[0], P, 0 if race is not None else None)
                 finally:
                     coarse_done.set()
                 if race is None or done is None:
+                    if race is not None:
+                        race.end("preview", float("inf"), False)
                     return
-                clock, at_once = race_start(phase_iterations["coarse"], binds)
+                clock, at_once = race_start(phase_iterations["coarse"], binds, race.share)
                 if not at_once:
                     race.go.wait()
                 if self._cancel.is_set() or race.beaten("preview", clock):
@@ -437,38 +461,81 @@ CONCURRENT_PREVIEW = True
 # iterations; with the multipliers too 53 and 49 iterations, docs/performance.md). RACE_AFTER: the draft's
 # iterations before that way starts (about all that a light task's draft and refinement take); FAR_PREVIEW: a
 # preview's iterations from which it starts at once where a limit binds; COARSE_SHARE: a coarse iteration's cost
-# in full-grid iterations, the race's clock for the preview that precedes the second way.
+# in full-grid iterations at least, the race's clock for the preview that precedes the second way; TARGET_COST: a
+# hand target's cost in samples, for that cost (coarse_share). A path at its given pace carries all its targets on
+# the coarse grid too, so its coarse iterations cost 0.45 of a full-grid one, not 1/3 (docs/performance.md).
 RACE_AFTER = 40
 FAR_PREVIEW = 50
 COARSE_SHARE = 1 / 3
+TARGET_COST = 0.25
 
 
-def race_start(coarse_iterations: int, binds: bool) -> tuple[int, bool]:
+def coarse_share(coarse: NLP, full: NLP) -> float:
+    """A coarse preview's iteration in full-grid ones, the race's clock for the preview's way: the grids' samples,
+    a hand target counted as TARGET_COST samples, at least COARSE_SHARE (so the paper's examples keep 1/3; the 3 s
+    reach's path at its given pace, 25 and 76 samples with 77 targets each: 0.47)."""
+    return max(COARSE_SHARE, (coarse.N + TARGET_COST * coarse.nt) / (full.N + TARGET_COST * full.nt))
+
+
+def race_start(coarse_iterations: int, binds: bool, share: float = COARSE_SHARE) -> tuple[int, bool]:
     """(the race's clock where the preview's way starts, whether it starts at once after the preview). binds: the
     old motion exceeds a torque limit under the new task. At once where the preview went far (a limit binds and
     the preview took FAR_PREVIEW iterations or more: the change moved the optimum far, and the draft from the old
-    motion runs long), its clock then the preview's iterations in full-grid ones; elsewhere once the draft has run
+    motion runs long), its clock then the preview's iterations, `share` each; elsewhere once the draft has run
     RACE_AFTER iterations. The 500 N pull's end +5 cm and load +20 % (previews of 59 and 81 iterations) then end
     0.15-0.45 s sooner on most runs, with the same winners and motions. Started at once wherever a limit binds, the
     races the draft wins (the 25 kg curl's end +2 and +5 cm, previews of 40-41 iterations; the 500 N pull's end
     +2 cm, 23) took 10-40 % longer: the two ways slow each other on two cores (docs/performance.md)."""
-    share = int(np.ceil(coarse_iterations * COARSE_SHARE))
+    clock = int(np.ceil(coarse_iterations * share))
     if binds and coarse_iterations >= FAR_PREVIEW:
-        return share, True
-    return max(RACE_AFTER, share), False
+        return clock, True
+    return max(RACE_AFTER, clock), False
 
 
 class _Race:
     """Two ways to one motion, decided by iteration counts, not by which thread finishes first, so that the motion
     does not depend on the machine's load. Each way's clock counts its full-grid iterations; the preview's way
-    starts at race_start's clock. The way that converges at the smaller clock wins, the draft's on a tie or where
-    neither converges; a way stops once the other has converged at a clock it has reached (a way that ends
-    without converging ends at infinity)."""
+    counts its coarse preview's iterations `share` each, then starts the full grid at race_start's clock. The
+    way that converges at the smaller clock wins, the draft's on a tie or where neither converges; a way stops
+    once the other has converged at a clock it has reached (a way that ends without converging ends at
+    infinity)."""
 
-    def __init__(self) -> None:
+    def __init__(self, share: float = COARSE_SHARE) -> None:
         self._lock = threading.Lock()
         self.ended: dict[str, float] = {}                      # way -> its clock at its end
         self.go = threading.Event()                            # the draft's way reached RACE_AFTER, or ended
+        self.share = share                                     # a coarse iteration on the race's clock
+        self._order = threading.Condition()
+        self._at = {"coarse": 0, "draft": 0}                   # the coarse preview's and the draft's clocks so far
+        self._handed: dict[str, float] = {}                    # ... at their ends (inf: no hand-over)
+
+    def reached(self, phase: str, clock: int) -> None:
+        """The coarse preview or the draft has reached `clock`."""
+        with self._order:
+            self._at[phase] = max(self._at[phase], clock)
+            self._order.notify_all()
+
+    def handed(self, phase: str, clock: float) -> None:
+        """The coarse preview or the draft ended at `clock` (inf: it hands nothing over); the first call counts."""
+        with self._order:
+            self._handed.setdefault(phase, clock)
+            self._order.notify_all()
+
+    def coarse_first(self, cancel: threading.Event) -> bool:
+        """Whether the coarse preview is handed over, before the draft: where it ends at a smaller clock than the
+        draft (else it would replace a better motion already shown). Waits until the clocks decide it, so that
+        which previews are shown does not depend on the machine's load either."""
+        inf = float("inf")
+        with self._order:
+            while True:
+                coarse, draft = self._handed.get("coarse"), self._handed.get("draft")
+                if coarse is not None and (draft is not None or self._at["draft"] > coarse):
+                    return coarse < (inf if draft is None else draft)
+                if draft is not None and self._at["coarse"] >= draft:
+                    return False
+                if cancel.is_set():
+                    return False
+                self._order.wait(0.05)
 
     def beaten(self, way: str, clock: int) -> bool:
         """Whether `way`, at `clock`, can no longer win."""

@@ -234,6 +234,64 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
     assert again.total_J == pytest.approx(runs[0].total_J, rel=1e-4)
 
 
+def test_the_coarse_preview_is_shown_first_only_where_it_ends_at_a_smaller_clock():
+    """_Race.coarse_first: the coarse preview is handed over, before the draft, where its clock at its end is the
+    smaller; the call waits until the clocks decide it, whichever thread is ahead."""
+    never = threading.Event()
+
+    def decided(steps: list) -> tuple[bool, list]:
+        race, got = predictor._Race(0.5), []
+        t = threading.Thread(target=lambda: got.append(race.coarse_first(never)))
+        t.start()
+        for call, phase, clock in steps:
+            time.sleep(0.02)
+            assert not got, "decided too early"
+            getattr(race, call)(phase, clock)
+        t.join(2)
+        return got[0], got
+
+    assert decided([("handed", "coarse", 10), ("reached", "draft", 11)])[0] is True      # the draft is past it
+    assert decided([("handed", "coarse", 10), ("handed", "draft", 12)])[0] is True
+    assert decided([("handed", "draft", 12), ("handed", "coarse", 12)])[0] is False     # a tie: the draft's
+    assert decided([("handed", "draft", 12), ("reached", "coarse", 12)])[0] is False    # it can only end later
+    assert decided([("handed", "coarse", float("inf")), ("handed", "draft", 5)])[0] is False   # beaten, failed
+    assert decided([("reached", "draft", 30), ("handed", "coarse", 20)])[0] is True
+    race = predictor._Race()
+    cancel = threading.Event()
+    cancel.set()
+    assert race.coarse_first(cancel) is False                                          # cancelled: no wait
+
+
+@needs_cc
+def test_a_coarse_preview_that_would_come_after_the_draft_is_not_shown(kernel_cache, monkeypatch):
+    """The coarse preview is the first part of the preview's way on the race's clock (predictor.coarse_share).
+    Where its iterations cost that clock more than the draft takes, only the draft is handed over, and the
+    preview's way cannot win (it stops once the draft's way has the motion); where they cost little, the coarse
+    preview comes first.
+    Either way, whichever thread is slowed down: the same previews, the same motion, to the bit."""
+    p, cold = _compiled_cold(kernel_cache, monkeypatch)
+    moved = copy.deepcopy(QUICK)
+    moved["waypoints"][-1]["position"][2] += 0.03
+    for share, stages in ((predictor.COARSE_SHARE, ["coarse", "draft"]), (50.0, ["draft"])):
+        monkeypatch.setattr(predictor, "COARSE_SHARE", share)
+        runs = []
+        for slow in (None, ("coarse",), ("draft", "full")):
+            def progress(event: dict, slow=slow) -> None:
+                if slow is not None and event["phase"] in slow:
+                    time.sleep(0.004)
+            seen: list = []
+            r = p.predict(Task.from_dict(moved), warm_start=cold, assessment=False, progress=progress,
+                          preview=lambda res: seen.append(res.solver["stage"]))
+            assert seen == stages and r.success
+            runs.append(r)
+        for r in runs:
+            assert r.solver["motion_from"] == runs[0].solver["motion_from"]
+            assert np.array_equal(r.q, runs[0].q) and r.total_J == runs[0].total_J
+        if share > 1:
+            its = runs[0].solver["iterations_best_start"]
+            assert runs[0].solver["motion_from"] == "draft" and "from_preview" not in its   # beaten at its start
+
+
 @needs_cc
 def test_the_races_second_way_starts_from_the_previews_whole_state(kernel_cache, monkeypatch):
     """The race's second way solves the full grid from the coarse preview's end state: its control points and its
