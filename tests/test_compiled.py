@@ -239,7 +239,7 @@ def test_the_coarse_preview_is_shown_first_only_where_it_ends_at_a_smaller_clock
     smaller; the call waits until the clocks decide it, whichever thread is ahead."""
     never = threading.Event()
 
-    def decided(steps: list) -> tuple[bool, list]:
+    def decided(steps: list) -> bool:
         race, got = predictor._Race(0.5), []
         t = threading.Thread(target=lambda: got.append(race.coarse_first(never)))
         t.start()
@@ -248,14 +248,14 @@ def test_the_coarse_preview_is_shown_first_only_where_it_ends_at_a_smaller_clock
             assert not got, "decided too early"
             getattr(race, call)(phase, clock)
         t.join(2)
-        return got[0], got
+        return got[0]
 
-    assert decided([("handed", "coarse", 10), ("reached", "draft", 11)])[0] is True      # the draft is past it
-    assert decided([("handed", "coarse", 10), ("handed", "draft", 12)])[0] is True
-    assert decided([("handed", "draft", 12), ("handed", "coarse", 12)])[0] is False     # a tie: the draft's
-    assert decided([("handed", "draft", 12), ("reached", "coarse", 12)])[0] is False    # it can only end later
-    assert decided([("handed", "coarse", float("inf")), ("handed", "draft", 5)])[0] is False   # beaten, failed
-    assert decided([("reached", "draft", 30), ("handed", "coarse", 20)])[0] is True
+    assert decided([("handed", "coarse", 10), ("reached", "draft", 11)]) is True      # the draft is past it
+    assert decided([("handed", "coarse", 10), ("handed", "draft", 12)]) is True
+    assert decided([("handed", "draft", 12), ("handed", "coarse", 12)]) is False     # a tie: the draft's
+    assert decided([("handed", "draft", 12), ("reached", "coarse", 12)]) is False    # it can only end later
+    assert decided([("handed", "coarse", float("inf")), ("handed", "draft", 5)]) is False   # beaten, failed
+    assert decided([("reached", "draft", 30), ("handed", "coarse", 20)]) is True
     race = predictor._Race()
     cancel = threading.Event()
     cancel.set()

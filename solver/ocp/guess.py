@@ -140,13 +140,13 @@ def onto_targets(bound: BoundTask, spline: BSpline, P: np.ndarray) -> np.ndarray
     ncp, n = P.shape
     B = spline.basis(targets.times)                                   # (targets, ncp)
     eye = np.eye(n)
-    ties = []
-    if opts.rest_to_rest:
+    ties = []                                   # for exact steps; damped ones keep the ties as shared unknowns
+    if opts.rest_to_rest and not damping:
         for a, b in ((0, 1), (ncp - 2, ncp - 1)):
             row = np.zeros((n, ncp * n))
             row[:, a * n:(a + 1) * n], row[:, b * n:(b + 1) * n] = -eye, eye
             ties.append(row)
-    if bound.q_init is not None:
+    if bound.q_init is not None and not damping:
         row = np.zeros((n, ncp * n))
         row[:, :n] = eye
         ties.append(row)
