@@ -76,6 +76,12 @@ def main() -> int:
     ap.add_argument("--compare", type=Path)
     args = ap.parse_args()
     names = args.examples.split(",") if args.examples else []
+    known = sorted(f.stem for f in (ROOT / "solver" / "examples").glob("*.json"))
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        print(f"bench_warm.py: unknown example {', '.join(map(repr, unknown))} (the examples: {', '.join(known)})",
+              file=sys.stderr)
+        return 2
     if args.path:
         sys.path.insert(0, str(ROOT / "bench"))
         from bench_scaling import reach_tasks
@@ -86,9 +92,11 @@ def main() -> int:
           f"{'per phase':>12} {'J':>9} ok")
     for name in names:
         for label, tree in [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else []):
-            out = subprocess.run([sys.executable, "-c", CHILD, str(tree), name, label], capture_output=True, text=True,
-                                 check=True)
+            out = subprocess.run([sys.executable, "-c", CHILD, str(tree), name, label], capture_output=True, text=True)
             print(out.stdout.rstrip(), flush=True)
+            if out.returncode:
+                print(f"bench_warm.py: {label} tree ({tree}) failed on {name}:\n{out.stderr.strip()}", file=sys.stderr)
+                return 1
     return 0
 
 

@@ -180,10 +180,11 @@ def test_the_holding_solves_get_their_derivatives_compiled_with_the_vms_numbers(
 def test_a_warm_preview_beside_the_draft_gives_the_sequential_result(kernel_cache, monkeypatch):
     """With compiled kernels and the structured linear solver a warm re-solve's coarse preview runs in a second
     thread beside the full grid's draft: handed over first all the same, and the same result as one after the
-    other, to the bit."""
+    other, to the bit. (A move whose preview ends before the draft on the race's clock: 17 coarse iterations
+    against 12; a preview that would end after it is left out: the test of the race's clocks below)"""
     p, cold = _compiled_cold(kernel_cache, monkeypatch)
     moved = copy.deepcopy(QUICK)
-    moved["waypoints"][-1]["position"][1] += 0.02
+    moved["waypoints"][-1]["position"][1] += 0.05
     out = {}
     for beside in (True, False):
         monkeypatch.setattr(predictor, "CONCURRENT_PREVIEW", beside)

@@ -24,6 +24,8 @@ def _lib(monkeypatch) -> ctypes.CDLL:
     path = linsol.structured().path
     lib = ctypes.CDLL(str(path))
     lib.santos_kkt_lead.argtypes = [ctypes.c_int]
+    lib.santos_kkt_convexify.argtypes = [ctypes.c_int]
+    lib.santos_kkt_delta.restype = ctypes.c_double
     return lib
 
 
@@ -58,8 +60,11 @@ def _kkt(rng: np.random.Generator, lead: int = 12, blocks: tuple[int, ...] = (6,
     return K
 
 
-def _call(lib: ctypes.CDLL, K: np.ndarray, rhs: np.ndarray, lead: int) -> tuple[int, int, int, np.ndarray]:
-    """(error, positive, negative eigenvalues, solution) from phases 11, 22 and 33 on K's upper triangle."""
+def _call(lib: ctypes.CDLL, K: np.ndarray, rhs: np.ndarray, lead: int, convexify: bool = False,
+          deltas: list[float] | None = None, repeat: int = 1) -> tuple[int, int, int, np.ndarray]:
+    """(error, positive, negative eigenvalues, solution) from phases 11, 22 and 33 on K's upper triangle; 22 and 33
+    `repeat` times (as IPOPT factorises a matrix of one structure in its iterations), each factorisation's
+    convexification appended to `deltas`."""
     n = K.shape[0]
     ia, ja, a = [1], [], []
     for i in range(n):
@@ -77,14 +82,19 @@ def _call(lib: ctypes.CDLL, K: np.ndarray, rhs: np.ndarray, lead: int) -> tuple[
     one, mtype, nn = ctypes.c_int(1), ctypes.c_int(-2), ctypes.c_int(n)
     lib.pardisoinit(pt, ctypes.byref(mtype), ctypes.byref(ctypes.c_int(0)), iparm, dparm, ctypes.byref(err))
     lib.santos_kkt_lead(lead)
+    lib.santos_kkt_convexify(int(convexify))
     b = (ctypes.c_double * n)(*rhs)
     x = (ctypes.c_double * n)()
     results = []
-    for phase in (11, 22, 33, -1):
+    for phase in (11, *(22, 33) * repeat, -1):
+        if phase == 33:
+            b[:] = list(rhs)
         lib.pardiso(pt, ctypes.byref(one), ctypes.byref(one), ctypes.byref(mtype), ctypes.byref(ctypes.c_int(phase)),
                     ctypes.byref(nn), a_c, ia_c, ja_c, None, ctypes.byref(one), iparm, ctypes.byref(ctypes.c_int(0)),
                     b, x, ctypes.byref(err), dparm)
         results.append(err.value)
+        if phase == 22 and deltas is not None:
+            deltas.append(lib.santos_kkt_delta())
         if err.value:
             break
     error = next((e for e in results if e), 0)
@@ -116,6 +126,63 @@ def test_an_indefinite_leading_block_gives_the_inertia_ipopt_corrects(monkeypatc
     ev = np.linalg.eigvalsh(K)
     assert error == 0 and (pos, neg) == (int(np.sum(ev > 0)), int(np.sum(ev < 0)))
     assert np.allclose(K @ x, 1.0, atol=1e-8)
+
+
+def _inertia(K: np.ndarray) -> tuple[int, int]:
+    ev = np.linalg.eigvalsh(K)
+    return int(np.sum(ev > 0)), int(np.sum(ev < 0))
+
+
+@needs_cc
+def test_convexifying_regularises_the_control_points_by_ipopts_rules_to_the_inertia_it_wants(monkeypatch):
+    """Where the Schur complement on the control points is indefinite, the library adds delta to their diagonal
+    (the first of 1e-4, 1e-2, 1, ... that gives the inertia IPOPT wants, then from a third of the last one, up by 8)
+    and solves that matrix; without convexification it reports the inertia for IPOPT to perturb."""
+    lib = _lib(monkeypatch)
+    rng = np.random.default_rng(7)
+    K = _kkt(rng)
+    wanted = _inertia(K)                                 # a positive definite Hessian: the inertia IPOPT wants
+    K[:12, :12] -= 30.0 * np.eye(12)                    # now a nonconvex one
+    lead = np.zeros(K.shape[0])
+    lead[:12] = 1.0
+    assert _inertia(K) != wanted
+    rhs = rng.standard_normal(K.shape[0])
+    deltas: list[float] = []
+    error, pos, neg, x = _call(lib, K, rhs, lead=12, convexify=True, deltas=deltas, repeat=3)
+    assert error == 0 and (pos, neg) == wanted
+    first = deltas[0]
+    assert first in [1e-4 * 100.0 ** k for k in range(6)]
+    assert _inertia(K + np.diag(first * lead)) == wanted and _inertia(K + np.diag(first / 100 * lead)) != wanted
+    for before, d in zip(deltas, deltas[1:]):          # the next ones start from a third of the last
+        third = before / 3
+        assert d == pytest.approx(third if _inertia(K + np.diag(third * lead)) == wanted else third * 8, rel=1e-12)
+    assert np.allclose(x, np.linalg.solve(K + np.diag(deltas[-1] * lead), rhs), rtol=1e-9, atol=1e-9)
+    # without: the true inertia, the unperturbed solution
+    deltas.clear()
+    error, pos, neg, x = _call(lib, K, rhs, lead=12, deltas=deltas)
+    assert error == 0 and (pos, neg) == _inertia(K) and deltas == [0.0]
+    assert np.allclose(x, np.linalg.solve(K, rhs), rtol=1e-9, atol=1e-9)
+
+
+@needs_cc
+def test_convexifying_never_hides_a_wrong_inertia_outside_the_control_points(monkeypatch):
+    """A local block with a negative curvature (which the prediction's NLPs do not have: their split variables carry
+    the barrier's positive diagonal) keeps its extra negative eigenvalue: the counts are those of the matrix solved,
+    for IPOPT to perturb."""
+    lib = _lib(monkeypatch)
+    rng = np.random.default_rng(5)
+    K = _kkt(rng)
+    wanted = _inertia(K)
+    K[:12, :12] -= 30.0 * np.eye(12)
+    K[12, 12] = -abs(K[12, 12]) - 50.0                  # the first local block's first variable
+    lead = np.zeros(K.shape[0])
+    lead[:12] = 1.0
+    rhs = rng.standard_normal(K.shape[0])
+    deltas: list[float] = []
+    error, pos, neg, x = _call(lib, K, rhs, lead=12, convexify=True, deltas=deltas)
+    solved = K + np.diag(deltas[0] * lead)
+    assert error == 0 and (pos, neg) == _inertia(solved) and neg > wanted[1]
+    assert np.allclose(x, np.linalg.solve(solved, rhs), rtol=1e-9, atol=1e-9)
 
 
 @needs_cc
@@ -162,7 +229,8 @@ def test_structured_and_mumps_predict_the_same_motion(monkeypatch):
 def test_a_solve_whose_structure_does_not_fit_is_solved_again_with_mumps(monkeypatch):
     monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
     real = linsol.Structured.set_lead
-    monkeypatch.setattr(linsol.Structured, "set_lead", lambda self, n: real(self, 0))    # no leading unknowns: one
+    monkeypatch.setattr(linsol.Structured, "set_lead",                  # no leading unknowns: one
+                        lambda self, n, convexify=False: real(self, 0, convexify))
     # huge block
     r = Predictor().predict(Task.from_dict(QUICK), assessment=False)
     assert r.solver["success"] and r.solver["linear_solver"] == "mumps"

@@ -19,6 +19,16 @@
  * santos_kkt_lead(n) sets the leading count for the solves started afterwards in the calling thread (ocp/linsol.py
  * sets it before each IPOPT call; IPOPT analyses the matrix in the thread that runs the solve).
  *
+ * Convexification (santos_kkt_convexify(1) before a solve): where the whole matrix's inertia is wrong because the
+ * Schur complement on the control points is (the reduced Hessian is not positive definite there), the library adds
+ * delta to the control points' diagonal in that small dense part alone and factorises it again, delta by IPOPT's
+ * own rules for its Hessian perturbation (a third of the last one, else 1e-4; then up by 8, or 100 the first time),
+ * and reports the inertia IPOPT wants. IPOPT would instead factorise the whole matrix once more with its own
+ * perturbation on every unknown (and first try none, every iteration). The local blocks need none: their split
+ * variables and slacks carry the barrier's positive diagonal. The solve is then that of the perturbed matrix,
+ * whose residual against IPOPT's is delta times the step on the control points: IPOPT's iterative refinement
+ * must accept it (ocp/linsol.py sets its residual ratios for such solves).
+ *
  * Plain C11, no BLAS: compiled once per machine into the user cache (ocp/linsol.py); where no compiler exists
  * IPOPT keeps MUMPS.
  */
@@ -42,8 +52,18 @@
 #define ERR_STRUCTURE (-11)     /* Pardiso's error codes: -7 singular is IPOPT's "singular"; others are fatal */
 #define ERR_MEMORY (-2)
 #define ERR_SINGULAR (-4)
+/* IPOPT's defaults for its Hessian perturbation (first_hessian_perturbation, perturb_dec_fact, perturb_inc_fact,
+   perturb_inc_fact_first, min_ and max_hessian_perturbation), used for the convexification */
+#define DELTA_FIRST 1e-4
+#define DELTA_DEC (1.0 / 3.0)
+#define DELTA_INC 8.0
+#define DELTA_INC_FIRST 100.0
+#define DELTA_MIN 1e-20
+#define DELTA_MAX 1e20
 
 static TLS int lead_next = 0;
+static TLS int convexify_next = 0;
+static TLS double delta_used = 0.0;   /* the convexification of this thread's last factorisation (0: none) */
 static TLS int errors = 0;         /* calls that failed for a reason other than a singular matrix, in this thread */
 static TLS int profile_used = -1;  /* the last factorisation's dense part: 1 profile, 0 Bunch-Kaufman (tests) */
 
@@ -52,10 +72,14 @@ EXPORT void santos_kkt_lead(int n) { lead_next = n; errors = 0; }
 /* The calls that failed since santos_kkt_lead in this thread (a structure this solver is not for, no memory):
    the caller solves again with MUMPS. */
 EXPORT int santos_kkt_errors(void) { return errors; }
+/* Whether the solves this thread starts next convexify on the control points (1) or not (0). */
+EXPORT void santos_kkt_convexify(int on) { convexify_next = on != 0; }
+/* The delta that this thread's last factorisation added to the control points' diagonal; 0 where none. */
+EXPORT double santos_kkt_delta(void) { return delta_used; }
 /* Whether this thread's last factorisation factorised its dense part within the profile (1) or fell back to
    Bunch-Kaufman pivoting (0); -1 before any. */
 EXPORT int santos_kkt_profile_used(void) { return profile_used; }
-EXPORT int santos_kkt_version(void) { return 2; }
+EXPORT int santos_kkt_version(void) { return 3; }
 EXPORT void pardiso_ipopt_newinterface(void) {}
 
 /* ---- dense symmetric indefinite LDL^T with Bunch-Kaufman pivoting ---------------------------------------- */
@@ -213,6 +237,9 @@ typedef struct {
     double *Scopy;
     int envelope;
     int factored;
+    int lead, *glead;        /* the leading unknowns (control points) and their indices in the dense part */
+    int convexify;           /* 1: convexify on the control points where the dense part's inertia is wrong */
+    double delta_last;       /* the last convexification of this solve (0: none yet) */
 } Kkt;
 
 static void kkt_free(Kkt *k) {
@@ -220,7 +247,8 @@ static void kkt_free(Kkt *k) {
     void *ptrs[] = {k->gidx, k->blk, k->bpos, k->bstart, k->bmem, k->foff, k->poff, k->gg_e, k->gg_a, k->gg_b,
                     k->ll_e, k->ll_off, k->ll_offT, k->cp_e, k->cp_u, k->cp_g, k->cv, k->ustart, k->grp_start,
                     k->grp_blocks, k->rstart, k->rcols, k->cp_r, k->S, k->factors, k->inv, k->Sperm, k->perm,
-                    k->Skind, k->kind, k->Y, k->YT, k->U, k->work, k->xg, k->Ad, k->Yd, k->low, k->two, k->Scopy};
+                    k->Skind, k->kind, k->Y, k->YT, k->U, k->work, k->xg, k->Ad, k->Yd, k->low, k->two, k->Scopy,
+                    k->glead};
     for (size_t i = 0; i < sizeof ptrs / sizeof *ptrs; ++i) free(ptrs[i]);
     free(k);
 }
@@ -436,6 +464,9 @@ static int analyse(Kkt **out, int n, const int *ia, const int *ja, int lead) {
     ALLOC(k->Ad, (size_t)max_rows * max_r + 1); ALLOC(k->Yd, (size_t)max_rows * max_r + 1);
     ALLOC(k->U, (size_t)max_r * max_r + 1); ALLOC(k->work, (n > max_r ? n : max_r) + MAX_BLOCK + 1);
     ALLOC(k->xg, nG + 1);
+    k->lead = lead;
+    ALLOC(k->glead, lead + 1);
+    for (int i = 0; i < lead; ++i) k->glead[i] = k->gidx[i];
     *out = k;
     return 0;
 }
@@ -618,6 +649,27 @@ static void profile_solve(const double *F, int n, const int *low, const signed c
     }
 }
 
+/* The dense part's matrix into S: its Schur complement (Scopy), delta added to the control points' diagonal. */
+static void dense_load(Kkt *k, double delta) {
+    int nG = k->nG;
+    memcpy(k->S, k->Scopy, sizeof(double) * (size_t)nG * nG);
+    if (delta != 0.0)
+        for (int i = 0; i < k->lead; ++i) k->S[(size_t)k->glead[i] * nG + k->glead[i]] += delta;
+}
+
+/* The dense part factorised in S (loaded: S holds it already, else dense_load with delta): within its profile, or
+   with Bunch-Kaufman pivoting where a pivot is too small. Adds its inertia to pos/neg; returns 1 where singular. */
+static int dense_factorise(Kkt *k, double delta, int loaded, int *pos, int *neg) {
+    int p0 = *pos, q0 = *neg;
+    if (!loaded) dense_load(k, delta);
+    k->envelope = ldl_profile(k->S, k->nG, k->low, k->two, pos, neg) == 0;
+    profile_used = k->envelope;
+    if (k->envelope) return 0;
+    *pos = p0; *neg = q0;
+    dense_load(k, delta);
+    return ldl_bk(k->S, k->nG, k->Sperm, k->Skind, pos, neg);
+}
+
 /* the numerical factorisation: returns 0 or ERR_SINGULAR; pos/neg: the inertia of the whole matrix */
 static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
     int nG = k->nG, singular = 0;
@@ -730,14 +782,28 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
     /* the profile factorisation; Bunch-Kaufman from a copy where a pivot is too small */
     memcpy(k->Scopy, S, sizeof(double) * (size_t)nG * nG);
     int p0 = *pos, q0 = *neg;
-    k->envelope = ldl_profile(S, nG, k->low, k->two, pos, neg) == 0;
-    profile_used = k->envelope;
-    if (!k->envelope) {
-        *pos = p0; *neg = q0;
-        memcpy(S, k->Scopy, sizeof(double) * (size_t)nG * nG);
-        singular |= ldl_bk(S, nG, k->Sperm, k->Skind, pos, neg);
+    int dense_singular = dense_factorise(k, 0.0, 1, pos, neg);
+    delta_used = 0.0;
+    /* the dense part's right inertia: the control points positive, the unknowns of their own (the rest ties'
+       multipliers) negative */
+    if (k->convexify && !dense_singular && *neg - q0 != nG - k->lead) {
+        double delta = k->delta_last > 0 ? fmax(DELTA_MIN, k->delta_last * DELTA_DEC) : DELTA_FIRST;
+        for (;;) {
+            *pos = p0; *neg = q0;
+            dense_singular = dense_factorise(k, delta, 0, pos, neg);
+            if (!dense_singular && *neg - q0 == nG - k->lead) {
+                k->delta_last = delta_used = delta;
+                break;
+            }
+            delta *= k->delta_last > 0 ? DELTA_INC : DELTA_INC_FIRST;
+            if (delta > DELTA_MAX) {                         /* IPOPT's own perturbation decides */
+                *pos = p0; *neg = q0;
+                dense_singular = dense_factorise(k, 0.0, 0, pos, neg);
+                break;
+            }
+        }
     }
-    return singular ? ERR_SINGULAR : 0;
+    return dense_singular ? ERR_SINGULAR : 0;
 }
 
 /* x := K^-1 x */
@@ -808,6 +874,7 @@ EXPORT void pardiso(void **pt, const int *maxfct, const int *mnum, const int *mt
         h->lead = lead_next;
         int rc = analyse(&h->kkt, *n, ia, ja, h->lead);
         if (rc) { *error = rc; h->kkt = NULL; ++errors; return; }
+        h->kkt->convexify = convexify_next;
     }
     Kkt *k = h->kkt;
     if (!k) { *error = ERR_STRUCTURE; ++errors; return; }

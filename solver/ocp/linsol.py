@@ -14,7 +14,10 @@ is SANTOS_LINEAR_SOLVER:
                 then cached), else MUMPS, silently;
     structured  the structured solver, or an error where it cannot be compiled (benchmarks, tests);
     mumps       always MUMPS.
-The two give the same optima on the paper's examples, in the same iterations, but not bit-identical iterates.
+The two give the same optima on the paper's examples (to 0.01 J). The structured solver also corrects a wrong
+inertia on the control points itself (kkt.c, "convexification"; ocp/nlp.py CONVEXIFY picks the solves), where IPOPT
+would factorise the whole matrix again with its own perturbation: one factorisation an iteration instead of two,
+other iterates than MUMPS's.
 A solve whose KKT system does not have the structure (kkt.c reports it) is solved again with MUMPS (ocp/nlp.py).
 """
 from __future__ import annotations
@@ -34,7 +37,9 @@ __all__ = ["mode", "structured", "Structured", "name", "MODES", "FLAGS"]
 
 MODES = ("auto", "structured", "mumps")
 FLAGS = ("-O3", "-std=c11", "-shared", "-fPIC")
-VERSION = 2                                    # santos_kkt_version() of kkt.c
+VERSION = 3                                    # santos_kkt_version() of kkt.c
+# residual_ratio_max and residual_ratio_singular of a convexifying solve (Structured.ipopt_options)
+CONVEX_RESIDUAL = (0.5, 0.9)
 _SOURCE = Path(__file__).with_name("kkt.c")
 _lock = threading.Lock()
 
@@ -62,17 +67,33 @@ class Structured:
         dll.santos_kkt_lead.argtypes = [ctypes.c_int]
         dll.santos_kkt_lead.restype = None
         dll.santos_kkt_errors.restype = ctypes.c_int
+        dll.santos_kkt_convexify.argtypes = [ctypes.c_int]
+        dll.santos_kkt_convexify.restype = None
+        dll.santos_kkt_delta.restype = ctypes.c_double
 
-    def ipopt_options(self) -> dict[str, Any]:
+    def ipopt_options(self, convexify: bool = False) -> dict[str, Any]:
         """IPOPT's options for this library. Its solves leave residuals of about 1e-11 (relative) on the paper's
         examples, so IPOPT need not refine every one (min_refinement_steps 0; it still refines where the residual
-        is above residual_ratio_max): half the back-solves, the same iterations and optima (docs/performance.md)."""
-        return {"linear_solver": "pardiso", "pardisolib": str(self.path), "min_refinement_steps": 0}
+        is above residual_ratio_max): half the back-solves, the same iterations and optima (docs/performance.md).
+        convexify: for solves that convexify on the control points (set_lead), whose steps solve the perturbed
+        matrix: IPOPT's residual ratio (its residual over the right-hand side's size, below 1) then measures the
+        perturbation, so it refines only above CONVEX_RESIDUAL[0] and calls the matrix singular only above [1]."""
+        opts: dict[str, Any] = {"linear_solver": "pardiso", "pardisolib": str(self.path), "min_refinement_steps": 0}
+        if convexify:
+            opts.update(residual_ratio_max=CONVEX_RESIDUAL[0], residual_ratio_singular=CONVEX_RESIDUAL[1])
+        return opts
 
-    def set_lead(self, n: int) -> None:
+    def set_lead(self, n: int, convexify: bool = False) -> None:
         """The next IPOPT solve in this thread has `n` leading unknowns (the free control points); clears the
-        error count."""
+        error count. convexify: where the reduced Hessian on the control points is not positive definite, the
+        library regularises their diagonal itself (kkt.c) instead of reporting the inertia for IPOPT to perturb
+        the whole matrix; the solver must then have ipopt_options(convexify=True)."""
         self._dll.santos_kkt_lead(int(n))
+        self._dll.santos_kkt_convexify(int(bool(convexify)))
+
+    def delta(self) -> float:
+        """The regularisation this thread's last factorisation added to the control points' diagonal (0: none)."""
+        return float(self._dll.santos_kkt_delta())
 
     def errors(self) -> int:
         """Failed calls in this thread since set_lead (a KKT structure this solver is not for)."""

@@ -82,6 +82,16 @@ PARALLEL_TARGETS = 8    # hand targets from which their kernels run on all cores
 # coarse grid (spec.start_only) keeps 1e-6, so the full grid starts where it did and follows the same iterates up
 # to that last stage: the same optima, to 0.013 J (docs/performance.md)
 TOL = 1e-4
+# The warm solves, whose structured linear solver convexifies on the control points (kkt.c): where the reduced
+# Hessian is not positive definite there, the library regularises the control points' diagonal in its small dense
+# part itself, where IPOPT would factorise the whole matrix again (after first trying none, every iteration): these
+# solves made 2.1 factorisations an iteration, 40 % of their time. By the solves' `warm` (spec.py). Over nine
+# changes to each paper example their motions came a median 0.9-0.7x as soon, to the same energies. The cold grids
+# keep IPOPT's perturbation (convexified, the paper's examples reached their optima in fewer iterations, but the
+# family's heavy tasks other optima: up to 12 % above), and so do the refinement (barrier 1e-4, pushes 1e-8) and
+# the polish: near their optimum the 1 kg curl's refinements took 65-74 iterations against 16-23
+# (docs/performance.md)
+CONVEXIFY = frozenset({"preview", "preview_far", "draft", "draft_far", "duals", "duals_far", "from_coarse"})
 
 
 def _threads() -> int:
@@ -197,7 +207,7 @@ class NLP:
         callback = _IterationCallback(self.nx, self.g_fun.size1_out(0), self.n_params)
         opts = self._options(callback)
         if kkt is not None:
-            opts["ipopt"].update(kkt.ipopt_options())
+            opts["ipopt"].update(kkt.ipopt_options(convexify=self.spec.warm in CONVEXIFY))
         solver = ca.nlpsol("santos", "ipopt", {"x": self._X, "p": self._p, "f": self._f, "g": self._g}, opts)
         return solver, callback
 
@@ -445,7 +455,7 @@ class NLP:
                 state = _SolveState(on_iteration if report is not None else None)
                 _active.state = state
                 if kkt is not None:
-                    kkt.set_lead(lead)
+                    kkt.set_lead(lead, convexify=self.spec.warm in CONVEXIFY)
                 with pool.checkout() as (solver, _):
                     sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **start)
                     stats = dict(solver.stats())
