@@ -86,7 +86,7 @@ TOL = 1e-4
 # Hessian is not positive definite there, the library regularises the control points' diagonal in its small dense
 # part itself, where IPOPT would factorise the whole matrix again (after first trying none, every iteration): these
 # solves made 2.1 factorisations an iteration, 40 % of their time. By the solves' `warm` (spec.py). Over nine
-# changes to each paper example their motions came a median 0.9-0.7x as soon, to the same energies. The cold grids
+# changes to each paper example their motions came a median 0.76-0.87x as soon, to the same energies. The cold grids
 # keep IPOPT's perturbation (convexified, the paper's examples reached their optima in fewer iterations, but the
 # family's heavy tasks other optima: up to 12 % above), and so do the refinement (barrier 1e-4, pushes 1e-8) and
 # the polish: near their optimum the 1 kg curl's refinements took 65-74 iterations against 16-23
