@@ -69,7 +69,6 @@ class Structured:
         dll.santos_kkt_errors.restype = ctypes.c_int
         dll.santos_kkt_convexify.argtypes = [ctypes.c_int]
         dll.santos_kkt_convexify.restype = None
-        dll.santos_kkt_delta.restype = ctypes.c_double
 
     def ipopt_options(self, convexify: bool = False) -> dict[str, Any]:
         """IPOPT's options for this library. Its solves leave residuals of about 1e-11 (relative) on the paper's
@@ -90,10 +89,6 @@ class Structured:
         the whole matrix; the solver must then have ipopt_options(convexify=True)."""
         self._dll.santos_kkt_lead(int(n))
         self._dll.santos_kkt_convexify(int(bool(convexify)))
-
-    def delta(self) -> float:
-        """The regularisation this thread's last factorisation added to the control points' diagonal (0: none)."""
-        return float(self._dll.santos_kkt_delta())
 
     def errors(self) -> int:
         """Failed calls in this thread since set_lead (a KKT structure this solver is not for)."""
