@@ -82,16 +82,22 @@ def main() -> int:
         print(f"bench_warm.py: unknown example {', '.join(map(repr, unknown))} (the examples: {', '.join(known)})",
               file=sys.stderr)
         return 2
-    if args.path:
-        sys.path.insert(0, str(ROOT / "bench"))
-        from bench_scaling import reach_tasks
-        task = Path(tempfile.mkdtemp()) / "reach_3s_path.json"
-        task.write_text(json.dumps(reach_tasks()["path, auto"]))
-        names.append(str(task))
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.path:
+            sys.path.insert(0, str(ROOT / "bench"))
+            from bench_scaling import reach_tasks
+            task = Path(tmp) / "reach_3s_path.json"
+            task.write_text(json.dumps(reach_tasks()["path, auto"]))
+            names.append(str(task))
+        return _run(names, args.compare)
+
+
+def _run(names: list[str], compare: Path | None) -> int:
+    """Each example (or task file) in this tree and in `compare`, in turn; the rows as the children print them."""
     print(f"{'tree':<6} {'example':<17} {'solve':<11} {'wall s':>7} {'preview':>7} {'draft':>7} {'iters':>6} "
           f"{'per phase':>12} {'J':>9} ok")
     for name in names:
-        for label, tree in [("this", ROOT)] + ([("other", args.compare.resolve())] if args.compare else []):
+        for label, tree in [("this", ROOT)] + ([("other", compare.resolve())] if compare else []):
             out = subprocess.run([sys.executable, "-c", CHILD, str(tree), name, label], capture_output=True, text=True)
             print(out.stdout.rstrip(), flush=True)
             if out.returncode:

@@ -178,6 +178,7 @@ class NLP:
         self.spec = spec
         self.kkt = kkt                                      # IPOPT's structured linear solver, else MUMPS
         self.linear_solver = "structured" if kkt is not None else "mumps"
+        self.convexify = spec.warm in CONVEXIFY              # the structured solver corrects the inertia itself
         n, N, ncp = model.n_dof, spec.n_samples, spec.n_control
         self.metabolic = spec.objective == "metabolic"
         self.spline = BSpline(spec.duration, ncp)
@@ -207,7 +208,7 @@ class NLP:
         callback = _IterationCallback(self.nx, self.g_fun.size1_out(0), self.n_params)
         opts = self._options(callback)
         if kkt is not None:
-            opts["ipopt"].update(kkt.ipopt_options(convexify=self.spec.warm in CONVEXIFY))
+            opts["ipopt"].update(kkt.ipopt_options(convexify=self.convexify))
         solver = ca.nlpsol("santos", "ipopt", {"x": self._X, "p": self._p, "f": self._f, "g": self._g}, opts)
         return solver, callback
 
@@ -455,7 +456,7 @@ class NLP:
                 state = _SolveState(on_iteration if report is not None else None)
                 _active.state = state
                 if kkt is not None:
-                    kkt.set_lead(lead, convexify=self.spec.warm in CONVEXIFY)
+                    kkt.set_lead(lead, convexify=self.convexify)
                 with pool.checkout() as (solver, _):
                     sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **start)
                     stats = dict(solver.stats())
