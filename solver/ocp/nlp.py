@@ -154,8 +154,21 @@ def _support(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _blockdiag(M: ca.MX, width: int) -> ca.MX:
-    """Block diagonal of the horizontally stacked equal-width blocks of M."""
-    return ca.diagcat(*ca.horzsplit(M, width))
+    """Block diagonal of the horizontally stacked equal-width blocks of M: M's own nonzeros, in the same order
+    (column by column), under the block-diagonal pattern, so nothing is copied (a diagcat of M's horzsplit copied
+    them twice per evaluation)."""
+    return ca.sparsity_cast(M, ca.diagcat(*ca.horzsplit(M.sparsity(), width)))
+
+
+def _through(blocks: tuple[ca.MX | ca.DM, ...], maps: tuple[ca.DM, ...]) -> ca.MX:
+    """vertcat(*[block @ map ...]) as one product: the block-diagonal matrix of the blocks (its nonzeros are the
+    blocks' own, one block after another) times the maps stacked. Each entry sums the same products in the same
+    order as the block's own product would. CasADi's MX vertcat of sparse matrices transposes every part, sets them
+    side by side and transposes the result: with the node rows' 98 000 nonzeros that took a third of the full
+    grid's Jacobian evaluation (docs/performance.md)."""
+    left = ca.sparsity_cast(ca.vertcat(*[block.nz[:] for block in blocks]),
+                            ca.diagcat(*[block.sparsity() for block in blocks]))
+    return left @ ca.vertcat(*maps)
 
 
 class _SolveState:
@@ -276,13 +289,14 @@ class NLP:
         size = len(r)
         if blocks.nnz() != N * size:
             raise AssertionError("node_hess's blocks must share one sparsity")
-        nz = ca.reshape(blocks.nz[:], size, N)                          # column s: sample s's nonzeros
+        nz = ca.sparsity_cast(blocks, ca.Sparsity.dense(size, N))      # column s: sample s's nonzeros (no copy)
         on_cps = c < SUPPORT * n                                        # CSC order: these come first
         k = int(np.count_nonzero(on_cps))
         if not on_cps[:k].all():
             raise AssertionError("node_hess's blocks must list their control point part first")
         groups, group = np.unique(first_cp, return_inverse=True)       # samples on the same control points
-        summed = nz[:k, :] @ _sparse(np.arange(N), group, 1.0, (N, len(groups)))
+        # the sums over every row (a slice of the control point rows first would copy them all), those kept
+        summed = (nz @ _sparse(np.arange(N), group, 1.0, (N, len(groups))))[:k, :]
 
         def cp(i: np.ndarray, first: np.ndarray) -> np.ndarray:
             """x's index of a block's control point variable i, its control points starting at `first`"""
@@ -337,8 +351,9 @@ class NLP:
         dist_j, dist_grad = k.over("hand_jac", self._found, nt, par_t)(q_targets, targets, body) if nt \
             else (ca.MX(1, 0), ca.MX(1, 0))
         g_with_jac = ca.vertcat(ca.vec(rows), dist_j.T, q_map @ X, rest_map @ X)
-        jac = ca.vertcat(_blockdiag(rows_jac, nw) @ sample_map,
-                         _blockdiag(dist_grad, n) @ target_q_map if nt else ca.MX(0, self.nx), q_map, rest_map)
+        hand = [(_blockdiag(dist_grad, n), target_q_map)] if nt else []
+        jac = _through(*zip((_blockdiag(rows_jac, nw), sample_map), *hand, (ca.DM.eye(q_map.shape[0]), q_map),
+                            (ca.DM.eye(rest_map.shape[0]), rest_map)))
         if self.metabolic:
             price = ca.vertcat(heat, ca.DM.ones(2 * n))              # W per unit of t+, t-, p+, p-
             cost = ca.vertcat(ca.DM.zeros(self.nP), ca.vec(price @ ca.DM(self.weights).T))   # sample by sample
