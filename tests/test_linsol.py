@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import ctypes
 import json
+import platform
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,10 +33,10 @@ def _lib(monkeypatch) -> ctypes.CDLL:
 
 
 def _kkt(rng: np.random.Generator, lead: int = 12, blocks: tuple[int, ...] = (6, 6, 2, 2, 6, 4), ties: int = 3,
-         zero_diagonals: bool = True) -> np.ndarray:
+         zero_diagonals: bool = True, coupled: int = 5) -> np.ndarray:
     """A symmetric indefinite matrix of the prediction's KKT shape: `lead` leading unknowns coupled to all, local
-    blocks ([positive diagonal, rows; rows, 0]) coupled to random leading unknowns, and `ties` multipliers of their
-    own with a zero diagonal (the rest ties)."""
+    blocks ([positive diagonal, rows; rows, 0]) coupled to `coupled` random leading unknowns, and `ties`
+    multipliers of their own with a zero diagonal (the rest ties)."""
     n = lead + sum(blocks) + ties
     K = np.zeros((n, n))
     A = rng.standard_normal((lead, lead))
@@ -48,7 +51,7 @@ def _kkt(rng: np.random.Generator, lead: int = 12, blocks: tuple[int, ...] = (6,
         if not zero_diagonals:
             B[nv:, nv:] = -1e-8 * np.eye(s - nv)
         K[at:at + s, at:at + s] = B
-        cols = rng.choice(lead, size=min(lead, 5), replace=False)
+        cols = rng.choice(lead, size=min(lead, coupled), replace=False)
         for r in range(s):
             C = rng.standard_normal(len(cols)) * (rng.random(len(cols)) < 0.7)
             K[at + r, cols], K[cols, at + r] = C, C
@@ -114,6 +117,38 @@ def test_the_library_solves_kkt_systems_and_counts_their_inertia(monkeypatch, se
     ev = np.linalg.eigvalsh(K)
     assert (pos, neg) == (int(np.sum(ev > 0)), int(np.sum(ev < 0)))
     assert lib.santos_kkt_errors() == 0 and lib.santos_kkt_profile_used() == 1      # no pivoting was needed
+
+
+def _avx2() -> bool:
+    """This machine's CPU has AVX2 (Linux's /proc/cpuinfo)."""
+    try:
+        return " avx2" in Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+
+
+@needs_cc
+@pytest.mark.skipif(not (sys.platform == "linux" and platform.machine() == "x86_64" and _avx2()),
+                    reason="kkt.c's AVX2 clone is built for x86-64 Linux and runs where the CPU has AVX2")
+def test_the_avx2_clone_gives_the_default_ones_numbers_to_the_bit(monkeypatch, tmp_path):
+    lib = _lib(monkeypatch)                                # the clone this CPU gets: AVX2's (where GCC built it)
+    source = Path(linsol.__file__).with_name("kkt.c").read_text()
+    path = tmp_path / "kkt_default.so"
+    compiled.compile_source(source, path, (*linsol.FLAGS, "-DSANTOS_KKT_ONE_TARGET"), compiled.compiler())
+    default = ctypes.CDLL(str(path))
+    default.santos_kkt_lead.argtypes = [ctypes.c_int]
+    default.santos_kkt_convexify.argtypes = [ctypes.c_int]
+    default.santos_kkt_delta.restype = ctypes.c_double
+    for seed in range(4):                  # supports from 3 to 40 control points: the loops' remainders and lanes
+        rng = np.random.default_rng(seed)
+        K = _kkt(rng, lead=40, blocks=(12, 6, 30, 2, 20, 8) * 3, coupled=(3, 9, 24, 40)[seed])
+        K[:40, :40] -= (0.0, 30.0)[seed % 2] * np.eye(40)     # and a convexified dense part
+        rhs = rng.standard_normal(K.shape[0])
+        ours = _call(lib, K, rhs, lead=40, convexify=seed % 2 == 1, repeat=2)
+        theirs = _call(default, K, rhs, lead=40, convexify=seed % 2 == 1, repeat=2)
+        assert ours[:3] == theirs[:3] and ours[0] == 0
+        assert np.array_equal(ours[3], theirs[3])
+        assert np.allclose(K @ ours[3], rhs, atol=1e-6) or seed % 2 == 1       # convexified: a perturbed matrix's
 
 
 @needs_cc

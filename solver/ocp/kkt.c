@@ -46,6 +46,17 @@
 #else
 #define TLS _Thread_local
 #endif
+/* The factorisation's and the solve's loops on AVX2's four lanes where the CPU has it, else on SSE2's two: GCC's
+   function multiversioning, one clone per target, chosen when the library loads. Each lane performs the scalar
+   code's operations in the same order (no reduction is reordered, and AVX2 has no fused multiply-add), so both
+   clones give the same numbers to the bit (tests/test_linsol.py compares them; SANTOS_KKT_ONE_TARGET builds the
+   default one alone). */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && \
+    !defined(SANTOS_KKT_ONE_TARGET)
+#define HOT __attribute__((target_clones("avx2", "default")))
+#else
+#define HOT
+#endif
 
 #define DENSE_SUPPORT 16        /* supports from this size on: members coupled to most of it in one dense product */
 #define MAX_BLOCK 64            /* a local block larger than this: not the structure this solver is for */
@@ -97,7 +108,7 @@ static void sym_swap(double *A, int n, int r, int s) {
     for (int i = s + 1; i < n; ++i) { t = A[r * n + i]; A[r * n + i] = A[s * n + i]; A[s * n + i] = t; }
 }
 
-static int ldl_bk(double *A, int n, int *perm, signed char *kind, int *pos, int *neg) {
+HOT static int ldl_bk(double *A, int n, int *perm, signed char *kind, int *pos, int *neg) {
     const double alpha = (1.0 + sqrt(17.0)) / 8.0;
     int singular = 0;
     for (int i = 0; i < n; ++i) perm[i] = i;
@@ -168,7 +179,7 @@ static int ldl_bk(double *A, int n, int *perm, signed char *kind, int *pos, int 
 }
 
 /* x := A^-1 x for the factors of ldl_bk; work: n values. */
-static void ldl_solve(const double *F, int n, const int *perm, const signed char *kind, double *x, double *work) {
+HOT static void ldl_solve(const double *F, int n, const int *perm, const signed char *kind, double *x, double *work) {
     for (int i = 0; i < n; ++i) work[i] = x[perm[i]];
     for (int j = 0; j < n; ++j) {                       /* L z = y, column by column (2x2 pivots: both columns) */
         if (kind[j] == 2) {
@@ -563,7 +574,7 @@ done:
 /* LDL^T of the dense part within its profile, without pivoting: 1x1 pivots, and the 2x2 ones that order_dense
    paired. Counts the inertia (Sylvester). Returns 0, or 1 where a pivot is too small to divide by (then
    Bunch-Kaufman decides). Column-major lower storage as ldl_bk. */
-static int ldl_profile(double *A, int n, const int *low, const signed char *two, int *pos, int *neg) {
+HOT static int ldl_profile(double *A, int n, const int *low, const signed char *two, int *pos, int *neg) {
     int p = 0, q = 0;
     for (int k = 0; k < n;) {
         int L = low[k];
@@ -610,7 +621,7 @@ static int ldl_profile(double *A, int n, const int *low, const signed char *two,
 }
 
 /* x := A^-1 x for the factors of ldl_profile */
-static void profile_solve(const double *F, int n, const int *low, const signed char *two, double *x) {
+HOT static void profile_solve(const double *F, int n, const int *low, const signed char *two, double *x) {
     for (int k = 0; k < n;) {
         int L = low[k];
         if (two[k]) {
@@ -650,7 +661,7 @@ static void profile_solve(const double *F, int n, const int *low, const signed c
 }
 
 /* The dense part's matrix into S: its Schur complement (Scopy), delta added to the control points' diagonal. */
-static void dense_load(Kkt *k, double delta) {
+HOT static void dense_load(Kkt *k, double delta) {
     int nG = k->nG;
     memcpy(k->S, k->Scopy, sizeof(double) * (size_t)nG * nG);
     if (delta != 0.0)
@@ -659,7 +670,7 @@ static void dense_load(Kkt *k, double delta) {
 
 /* The dense part factorised in S (loaded: S holds it already, else dense_load with delta): within its profile, or
    with Bunch-Kaufman pivoting where a pivot is too small. Adds its inertia to pos/neg; returns 1 where singular. */
-static int dense_factorise(Kkt *k, double delta, int loaded, int *pos, int *neg) {
+HOT static int dense_factorise(Kkt *k, double delta, int loaded, int *pos, int *neg) {
     int p0 = *pos, q0 = *neg;
     if (!loaded) dense_load(k, delta);
     k->envelope = ldl_profile(k->S, k->nG, k->low, k->two, pos, neg) == 0;
@@ -671,7 +682,7 @@ static int dense_factorise(Kkt *k, double delta, int loaded, int *pos, int *neg)
 }
 
 /* the numerical factorisation: returns 0 or ERR_SINGULAR; pos/neg: the inertia of the whole matrix */
-static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
+HOT static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
     int nG = k->nG, singular = 0;
     *pos = *neg = 0;
     memset(k->factors, 0, sizeof(double) * (size_t)k->foff[k->nb]);
@@ -807,7 +818,7 @@ static int factorise(Kkt *k, const double *a, int *pos, int *neg) {
 }
 
 /* x := K^-1 x */
-static void apply(const double *M, int s, const double *in, double *out) {    /* M by column, as factorise keeps it */
+HOT static void apply(const double *M, int s, const double *in, double *out) {    /* M by column, as factorise keeps it */
     for (int m = 0; m < s; ++m) {
         double v = 0.0;
         for (int l = 0; l < s; ++l) v += M[l * s + m] * in[l];
@@ -815,7 +826,7 @@ static void apply(const double *M, int s, const double *in, double *out) {    /*
     }
 }
 
-static void solve(Kkt *k, double *x) {  /* the coupling values: k->cv, of the factorisation */
+HOT static void solve(Kkt *k, double *x) {  /* the coupling values: k->cv, of the factorisation */
     double *xg = k->xg, col[MAX_BLOCK], z[MAX_BLOCK];
     for (int i = 0; i < k->n; ++i) if (k->gidx[i] >= 0) xg[k->gidx[i]] = x[i];
     for (int b = 0; b < k->nb; ++b) {                        /* local solves, and their share of the dense rhs */

@@ -36,7 +36,7 @@ from . import compiled
 __all__ = ["mode", "structured", "Structured", "name", "MODES", "FLAGS"]
 
 MODES = ("auto", "structured", "mumps")
-FLAGS = ("-O3", "-std=c11", "-shared", "-fPIC")
+FLAGS = ("-O3", "-std=c11", "-ffp-contract=off", "-shared", "-fPIC")   # kkt.c: no fused multiply-adds
 VERSION = 3                                    # santos_kkt_version() of kkt.c
 # residual_ratio_max and residual_ratio_singular of a convexifying solve (Structured.ipopt_options)
 CONVEX_RESIDUAL = (0.5, 0.9)
