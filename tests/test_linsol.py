@@ -148,7 +148,8 @@ def test_the_avx2_clone_gives_the_default_ones_numbers_to_the_bit(monkeypatch, t
         theirs = _call(default, K, rhs, lead=40, convexify=seed % 2 == 1, repeat=2)
         assert ours[:3] == theirs[:3] and ours[0] == 0
         assert np.array_equal(ours[3], theirs[3])
-        assert np.allclose(K @ ours[3], rhs, atol=1e-6) or seed % 2 == 1       # convexified: a perturbed matrix's
+        if seed % 2 == 0:                                   # (convexified: the solution of a perturbed matrix)
+            assert np.allclose(K @ ours[3], rhs, atol=1e-6)
 
 
 @needs_cc

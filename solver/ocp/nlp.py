@@ -160,15 +160,15 @@ def _blockdiag(M: ca.MX, width: int) -> ca.MX:
     return ca.sparsity_cast(M, ca.diagcat(*ca.horzsplit(M.sparsity(), width)))
 
 
-def _through(blocks: tuple[ca.MX | ca.DM, ...], maps: tuple[ca.DM, ...]) -> ca.MX:
-    """vertcat(*[block @ map ...]) as one product: the block-diagonal matrix of the blocks (its nonzeros are the
-    blocks' own, one block after another) times the maps stacked. Each entry sums the same products in the same
-    order as the block's own product would. CasADi's MX vertcat of sparse matrices transposes every part, sets them
-    side by side and transposes the result: with the node rows' 98 000 nonzeros that took a third of the full
-    grid's Jacobian evaluation (docs/performance.md)."""
-    left = ca.sparsity_cast(ca.vertcat(*[block.nz[:] for block in blocks]),
-                            ca.diagcat(*[block.sparsity() for block in blocks]))
-    return left @ ca.vertcat(*maps)
+def _through(parts: list[tuple[ca.MX | ca.DM, ca.DM]]) -> ca.MX:
+    """vertcat(*[block @ map for block, map in parts]) as one product: the block-diagonal matrix of the blocks (its
+    nonzeros are the blocks' own, one block after another) times the maps stacked. Each entry sums the same products
+    in the same order as the block's own product would. CasADi's MX vertcat of sparse matrices transposes every
+    part, sets them side by side and transposes the result: with the node rows' 98 000 nonzeros that took a third of
+    the full grid's Jacobian evaluation (docs/performance.md)."""
+    left = ca.sparsity_cast(ca.vertcat(*[block.nz[:] for block, _ in parts]),
+                            ca.diagcat(*[block.sparsity() for block, _ in parts]))
+    return left @ ca.vertcat(*[m for _, m in parts])
 
 
 class _SolveState:
@@ -352,8 +352,8 @@ class NLP:
             else (ca.MX(1, 0), ca.MX(1, 0))
         g_with_jac = ca.vertcat(ca.vec(rows), dist_j.T, q_map @ X, rest_map @ X)
         hand = [(_blockdiag(dist_grad, n), target_q_map)] if nt else []
-        jac = _through(*zip((_blockdiag(rows_jac, nw), sample_map), *hand, (ca.DM.eye(q_map.shape[0]), q_map),
-                            (ca.DM.eye(rest_map.shape[0]), rest_map)))
+        jac = _through([(_blockdiag(rows_jac, nw), sample_map), *hand, (ca.DM.eye(q_map.shape[0]), q_map),
+                        (ca.DM.eye(rest_map.shape[0]), rest_map)])
         if self.metabolic:
             price = ca.vertcat(heat, ca.DM.ones(2 * n))              # W per unit of t+, t-, p+, p-
             cost = ca.vertcat(ca.DM.zeros(self.nP), ca.vec(price @ ca.DM(self.weights).T))   # sample by sample
