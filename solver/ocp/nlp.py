@@ -75,6 +75,14 @@ WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": F
 # heavy tasks' medians per example 41 and 59 against 50 and 65, the same previews or others within 2 % (7 %
 # lower in one); the full grid's warm solves gained less and lost on light tasks (docs/performance.md)
 ADAPTIVE = {"preview", "preview_far"}
+# ... with its barrier kept at or above PREVIEW_MU_MIN (IPOPT's mu_min, 1e-11 by default): the adaptive oracle drove
+# the heavy previews' barrier down to 1e-9-1e-10 mid-solve, pinning the split variables to their bounds, whose
+# fraction to the boundary then cut the next steps (alpha_pr 0.01-0.3) while the barrier climbed back. The preview
+# stops at TOL 1e-4, which a barrier of 1e-5 still reaches. Over eight changes to each paper example (2026-12-25,
+# the fourth stop) 1001 -> 796 coarse iterations on the heavy tasks, 351 -> 314 on the light ones; the paper's three
+# changes to the 500 N pull 35 / 118 / 122 -> 34 / 92 / 71, to the 25 kg curl 92 / 44 / 168 -> 36 / 45 / 52; the same
+# previews or other local optima of the coarse grid within 1.5 % (docs/performance.md); the motions unchanged
+PREVIEW_MU_MIN = 1e-5
 PARALLEL_TARGETS = 8    # hand targets from which their kernels run on all cores (a path: one per sample)
 # IPOPT's tolerance on its scaled optimality error for a grid whose solution is a result (feasibility stays at
 # constr_viol_tol 1e-6). At 1e-4 instead of 1e-6 the solve ends with its barrier stage at mu ~ 3e-5, where the error
@@ -413,7 +421,8 @@ class NLP:
                                  warm_start_bound_frac=push, warm_start_slack_bound_push=push,
                                  warm_start_slack_bound_frac=push, warm_start_mult_bound_push=push)
             if spec.warm in ADAPTIVE:
-                opts["ipopt"].update(mu_strategy="adaptive", adaptive_mu_globalization="never-monotone-mode")
+                opts["ipopt"].update(mu_strategy="adaptive", adaptive_mu_globalization="never-monotone-mode",
+                                     mu_min=PREVIEW_MU_MIN)
             if spec.warm in DRAFT:
                 opts["ipopt"]["mu_target"] = DRAFT_MU
         if spec.hessian == "exact":
