@@ -75,6 +75,8 @@ WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": F
 # heavy tasks' medians per example 41 and 59 against 50 and 65, the same previews or others within 2 % (7 %
 # lower in one); the full grid's warm solves gained less and lost on light tasks (docs/performance.md)
 ADAPTIVE = {"preview", "preview_far"}
+# (IPOPT reads mu_init for the monotone barrier only: the adaptive oracle picks the previews' first barrier itself,
+# so their WARM_MU entries do nothing and "preview" and "preview_far" solve alike; measured, docs/performance.md)
 # ... with its barrier kept at or above PREVIEW_MU_MIN (IPOPT's mu_min, 1e-11 by default): the adaptive oracle drove
 # the heavy previews' barrier down to 1e-9-1e-10 mid-solve, pinning the split variables to their bounds, whose
 # fraction to the boundary then cut the next steps (alpha_pr 0.01-0.3) while the barrier climbed back. The preview
