@@ -83,7 +83,8 @@ ADAPTIVE = {"preview", "preview_far"}
 # stops at TOL 1e-4, which a barrier of 1e-5 still reaches. Over eight changes to each paper example (2026-12-25,
 # the fourth stop) 1001 -> 796 coarse iterations on the heavy tasks, 351 -> 314 on the light ones; the paper's three
 # changes to the 500 N pull 35 / 118 / 122 -> 34 / 92 / 71, to the 25 kg curl 92 / 44 / 168 -> 36 / 45 / 52; the same
-# previews or other local optima of the coarse grid within 1.5 % (docs/performance.md); the motions unchanged
+# previews (within 0.05 % on 53 of 64 changes) or other local optima of the coarse grid (up to 4 % off); the motions
+# the same, or within 0.01 J where the race's way from the preview gives them (docs/performance.md)
 PREVIEW_MU_MIN = 1e-5
 PARALLEL_TARGETS = 8    # hand targets from which their kernels run on all cores (a path: one per sample)
 # IPOPT's tolerance on its scaled optimality error for a grid whose solution is a result (feasibility stays at
