@@ -88,7 +88,8 @@ class Predictor:
         state, model = getattr(result, "state", None), self._last_model
         if not isinstance(state, SolverState) or model is None or state.full.layout != layout(model).key:
             return
-        for warm in ("duals", "draft", "refine", "from_coarse"):  # "from_coarse": the race's second way (_Race)
+        # "from_coarse": the race's second way (_Race); "draft_far": a heavier load's draft (a 20 ms build)
+        for warm in ("duals", "draft", "draft_far", "refine", "from_coarse"):
             nlp_for(model, state.full.spec.but(warm=warm))
         if state.coarse is not None:
             nlp_for(model, state.coarse.spec.but(warm="preview"))
@@ -231,7 +232,7 @@ class Predictor:
         return {"warm": nlp_for(model, self._spec(bound, n_samples, final)) if warm else None,
                 "draft": nlp_for(model, self._spec(bound, n_samples, "draft_far" if far else "draft")) if staged
                 else None,
-                "warm_coarse": nlp_for(model, self._spec(bound, coarse_n, "preview_far" if far else "preview"))
+                "warm_coarse": nlp_for(model, self._spec(bound, coarse_n, "preview"))
                 if staged and coarse_n
                 else None,
                 "full": nlp_for(model, self._spec(bound, n_samples)) if cold else None,

@@ -312,7 +312,7 @@ def test_the_races_second_way_starts_from_the_previews_whole_state(kernel_cache,
     r = p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False, preview=lambda res: None)
     assert r.solver["motion_from"] == "preview" and r.success
     (second, P0, duals, _), = seen["from_coarse"]
-    (coarse, _, _, (P_coarse, _, _, end)), = seen.get("preview", []) + seen.get("preview_far", [])
+    (coarse, _, _, (P_coarse, _, _, end)), = seen.get("preview", [])
     assert second.N == len(r.times) and coarse.N < second.N
     assert np.array_equal(P0, P_coarse)                              # from the preview's control points
     carried = resampled(PhaseState(coarse.spec, "", *end), second.N, second.n)

@@ -47,8 +47,8 @@ FAR_MU = 0.1            # ... from a start far beyond the torque limits: a cold 
                         # body's static strength, a warm one overloaded by more than predictor.FAR_OVERLOAD
 # the barrier a warm start from a previous solve's state begins with: "duals" after a change that leaves the old
 # motion near feasible (a moved target: the grip is corrected first), "duals_far" where the old motion is well
-# beyond the torque limits under the new loads; the same for a warm re-solve's coarse preview ("preview",
-# "preview_far"); docs/performance.md
+# beyond the torque limits under the new loads; a warm re-solve's coarse preview ("preview") picks its own (its
+# adaptive barrier, below); docs/performance.md
 #
 # A warm re-solve with a preview (Live mode) also hands over a full-grid draft: the same solve as "duals" (or
 # "duals_far") stopped at the barrier problem of DRAFT_MU (IPOPT's mu_target), which the light tasks reach in
@@ -65,7 +65,7 @@ DRAFT = {"draft", "draft_far"}
 DRAFT_MU = 1e-3
 REFINE_MU = 1e-4
 REFINE_PUSH = 1e-8
-WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": FAR_MU,
+WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3,
            "draft": 1e-3, "draft_far": FAR_MU, "refine": REFINE_MU, "from_coarse": MU}
 # the preview lets IPOPT adapt its barrier each iteration (mu_strategy adaptive): previews of the paper's examples
 # 0.28-1.42 s against 0.33-1.53 s in the same run, up to 3x faster on the heavy tasks' moved targets. The full
@@ -74,9 +74,10 @@ WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3, "preview_far": F
 # line search still globalises): over 36 changes to the paper's examples 1877 coarse iterations against 2265, the
 # heavy tasks' medians per example 41 and 59 against 50 and 65, the same previews or others within 2 % (7 %
 # lower in one); the full grid's warm solves gained less and lost on light tasks (docs/performance.md)
-ADAPTIVE = {"preview", "preview_far"}
-# (IPOPT reads mu_init for the monotone barrier only: the adaptive oracle picks the previews' first barrier itself,
-# so their WARM_MU entries do nothing and "preview" and "preview_far" solve alike; measured, docs/performance.md)
+ADAPTIVE = {"preview"}
+# (IPOPT reads mu_init for the monotone barrier only: the adaptive oracle picks the preview's first barrier itself,
+# so its WARM_MU entry does nothing, and a far preview is the same problem: a "preview_far" with mu_init FAR_MU
+# gave every count of the near one, 2026-12-25, docs/performance.md)
 # ... with its barrier kept at or above PREVIEW_MU_MIN (IPOPT's mu_min, 1e-11 by default): the adaptive oracle drove
 # the heavy previews' barrier down to 1e-9-1e-10 mid-solve, pinning the split variables to their bounds, whose
 # fraction to the boundary then cut the next steps (alpha_pr 0.01-0.3) while the barrier climbed back. The preview
@@ -102,7 +103,7 @@ TOL = 1e-4
 # family's heavy tasks other optima: up to 12 % above), and so do the refinement (barrier 1e-4, pushes 1e-8) and
 # the polish: near their optimum the 1 kg curl's refinements took 65-74 iterations against 16-23
 # (docs/performance.md)
-CONVEXIFY = frozenset({"preview", "preview_far", "draft", "draft_far", "duals", "duals_far", "from_coarse"})
+CONVEXIFY = frozenset({"preview", "draft", "draft_far", "duals", "duals_far", "from_coarse"})
 
 
 def _threads() -> int:

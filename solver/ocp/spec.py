@@ -25,7 +25,8 @@ class ProblemSpec:
     # "polish": from a previous optimum's control points, a tiny barrier keeps IPOPT close to it;
     # "duals": from a previous solve's primal and dual state (warm_start_init_point), after a design change;
     # "duals_far": the same with a larger first barrier, where the old motion is well beyond the new torque limits;
-    # "preview", "preview_far": the same for a warm re-solve's coarse preview, with an adaptive barrier;
+    # "preview": the same for a warm re-solve's coarse preview, with an adaptive barrier (which picks its first
+    # barrier itself, so a far start needs no other);
     # "draft", "draft_far": "duals" and "duals_far" stopped at a small positive barrier (a full-grid draft, handed
     # over as a second preview); "refine": the full grid from a draft's state, on to the optimum; "from_coarse":
     # the full grid from a coarse preview's state, resampled (the second way of a re-solve's race)
