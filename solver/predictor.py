@@ -88,7 +88,7 @@ class Predictor:
         state, model = getattr(result, "state", None), self._last_model
         if not isinstance(state, SolverState) or model is None or state.full.layout != layout(model).key:
             return
-        # "from_coarse": the race's second way (_Race); "draft_far": a heavier load's draft (a 20 ms build)
+        # "from_coarse": the race's second way (_Race); "draft_far": a heavier load's draft (20-30 ms to build)
         for warm in ("duals", "draft", "draft_far", "refine", "from_coarse"):
             nlp_for(model, state.full.spec.but(warm=warm))
         if state.coarse is not None:

@@ -24,8 +24,11 @@ needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler
 
 def _lib(monkeypatch) -> ctypes.CDLL:
     monkeypatch.setenv("SANTOS_LINEAR_SOLVER", "structured")
-    path = linsol.structured().path
-    lib = ctypes.CDLL(str(path))
+    return _typed(ctypes.CDLL(str(linsol.structured().path)))
+
+
+def _typed(lib: ctypes.CDLL) -> ctypes.CDLL:
+    """The library with the argument and result types of its entry points that are not ints."""
     lib.santos_kkt_lead.argtypes = [ctypes.c_int]
     lib.santos_kkt_convexify.argtypes = [ctypes.c_int]
     lib.santos_kkt_delta.restype = ctypes.c_double
@@ -135,10 +138,7 @@ def test_the_avx2_clone_gives_the_default_ones_numbers_to_the_bit(monkeypatch, t
     source = Path(linsol.__file__).with_name("kkt.c").read_text()
     path = tmp_path / "kkt_default.so"
     compiled.compile_source(source, path, (*linsol.FLAGS, "-DSANTOS_KKT_ONE_TARGET"), compiled.compiler())
-    default = ctypes.CDLL(str(path))
-    default.santos_kkt_lead.argtypes = [ctypes.c_int]
-    default.santos_kkt_convexify.argtypes = [ctypes.c_int]
-    default.santos_kkt_delta.restype = ctypes.c_double
+    default = _typed(ctypes.CDLL(str(path)))
     for seed in range(4):                  # supports from 3 to 40 control points: the loops' remainders and lanes
         rng = np.random.default_rng(seed)
         K = _kkt(rng, lead=40, blocks=(12, 6, 30, 2, 20, 8) * 3, coupled=(3, 9, 24, 40)[seed])

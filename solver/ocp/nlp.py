@@ -74,11 +74,11 @@ WARM_MU = {"duals": 1e-3, "duals_far": FAR_MU, "preview": 1e-3,
 # line search still globalises): over 36 changes to the paper's examples 1877 coarse iterations against 2265, the
 # heavy tasks' medians per example 41 and 59 against 50 and 65, the same previews or others within 2 % (7 %
 # lower in one); the full grid's warm solves gained less and lost on light tasks (docs/performance.md)
-ADAPTIVE = {"preview"}
 # (IPOPT reads mu_init for the monotone barrier only: the adaptive oracle picks the preview's first barrier itself,
 # so its WARM_MU entry does nothing, and a far preview is the same problem: a "preview_far" with mu_init FAR_MU
 # gave every count of the near one, 2026-12-25, docs/performance.md)
-# ... with its barrier kept at or above PREVIEW_MU_MIN (IPOPT's mu_min, 1e-11 by default): the adaptive oracle drove
+ADAPTIVE = {"preview"}
+# The adaptive barrier is kept at or above PREVIEW_MU_MIN (IPOPT's mu_min, 1e-11 by default): the adaptive oracle drove
 # the heavy previews' barrier down to 1e-9-1e-10 mid-solve, pinning the split variables to their bounds, whose
 # fraction to the boundary then cut the next steps (alpha_pr 0.01-0.3) while the barrier climbed back. The preview
 # stops at TOL 1e-4, which a barrier of 1e-5 still reaches. Over eight changes to each paper example (2026-12-25,
