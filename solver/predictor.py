@@ -320,7 +320,7 @@ class Predictor:
                         race.go.set()
                     if phase in ("coarse", "draft"):
                         race.reached(phase, at(it - 1))        # IPOPT's iteration it - 1 (its first report: 0)
-                    if race.beaten(way, at(it)):
+                    if race.beaten(way, at(it - 1)):           # this way's clock at IPOPT's iteration it - 1
                         nonlocal beaten
                         beaten = True
                         return False
