@@ -170,7 +170,7 @@ class Predictor:
         for k, Pk in enumerate(starts):
             ev, used = self._solve_from(bound, spline, problems, k, Pk, params, progress, duals if k == 0 else None,
                                         self._preview_of(bound, spline, guess, preview, t_start) if k == 0 else None,
-                                        binds)
+                                        binds, far)
             iterations += used
             score = (0 if ev.solver["converged"] and not ev.violated else 1, ev.objective_value)
             if best is None or score < best[0]:
@@ -271,14 +271,15 @@ class Predictor:
                     P: np.ndarray, params: np.ndarray, progress: Progress | None,
                     warm: SolverState | None = None,
                     preview: Callable[[np.ndarray, dict, str], bool] | None = None,
-                    binds: bool = False) -> tuple[Evaluation, int]:
+                    binds: bool = False, far: bool = False) -> tuple[Evaluation, int]:
         """Start k. Cold: the coarse grid, then the full one from its control points. Warm from a previous
         solve's state: the full grid from the previous full state; with a preview, the coarse grid from that state
         first (from P, or, where the old motion keeps within every torque limit under the new task (not `binds`),
         from the old coarse optimum corrected onto the targets), and the full grid
         as a draft from it, then refined from the draft's state. Without a state, a polish
         on the full grid. The coarse motion and the draft go to `preview`. Where the preview runs in a second
-        thread beside the draft, that thread then races the draft to the motion (_Race)."""
+        thread beside the draft, that thread then races the draft to the motion (_Race); where the old motion is
+        far beyond a torque limit (`far`), the draft waits for the preview (HOLD_FAR_DRAFT)."""
         n = bound.model.n_dof
         if k == 0 and problems["warm"] is not None:
             if problems["draft"] is not None and warm is not None:     # the refinement's state: the draft's end
@@ -379,10 +380,17 @@ class Predictor:
             # the previous solve's state, and the structured linear solver and the compiled kernels leave the
             # second core free (docs/performance.md). That thread then races the draft to the motion, on the full
             # grid from the preview's whole state (resampled onto the full grid).
-            race = _Race(coarse_share(phases[0][1], problems["from_preview"])) \
+            race = _Race(coarse_share(phases[0][1], problems["from_preview"]), HOLD_FAR_DRAFT and far) \
                 if problems.get("from_preview") is not None else None
 
             def second() -> None:
+                try:
+                    ahead()
+                finally:
+                    if race is not None:
+                        race.draft_go.set()
+
+            def ahead() -> None:
                 try:
                     done = run(*phases[0], P, 0 if race is not None else None)
                 finally:
@@ -391,7 +399,9 @@ class Predictor:
                     if race is not None:
                         race.end("preview", float("inf"), False)
                     return
-                clock, at_once = race_start(phase_iterations["coarse"], binds, race.share)
+                clock, at_once = race_start(phase_iterations["coarse"], binds, race.share, race.held)
+                race.draft_clock = clock                       # a held draft starts now, at this clock
+                race.draft_go.set()
                 if not at_once:
                     race.go.wait()
                 if self._cancel.is_set() or race.beaten("preview", clock):
@@ -414,6 +424,9 @@ class Predictor:
         try:
             stats: dict = {}
             clock = 0
+            if race is not None and race.held:                 # the draft waits for the preview (HOLD_FAR_DRAFT)
+                race.draft_go.wait()
+                clock = race.draft_clock
             for phase, nlp, state in phases:
                 ended = run(phase, nlp, state, P, clock if race is not None else None)
                 if ended is None:                              # beaten by the preview's way
@@ -469,6 +482,12 @@ RACE_AFTER = 40
 FAR_PREVIEW = 50
 COARSE_SHARE = 1 / 3
 TARGET_COST = 0.25
+# Where the old motion is far beyond a torque limit under the new task (FAR_OVERLOAD: a heavier load), the draft
+# waits for the coarse preview, which runs alone, and then starts beside the preview's way at its clock (at once
+# after the preview, race_start). Beside the draft the preview's iterations took 1.3-1.8 times as long on this
+# machine's two cores: the heavy tasks' heavier loads preview 0.04-0.13 s sooner (the 500 N pull's load +20 %
+# 0.33 s against 0.37 s), their motions as soon or up to 0.4 s later where the draft runs long (docs/performance.md).
+HOLD_FAR_DRAFT = True
 
 
 def coarse_share(coarse: NLP, full: NLP) -> float:
@@ -478,9 +497,11 @@ def coarse_share(coarse: NLP, full: NLP) -> float:
     return max(COARSE_SHARE, (coarse.N + TARGET_COST * coarse.nt) / (full.N + TARGET_COST * full.nt))
 
 
-def race_start(coarse_iterations: int, binds: bool, share: float = COARSE_SHARE) -> tuple[int, bool]:
+def race_start(coarse_iterations: int, binds: bool, share: float = COARSE_SHARE,
+               held: bool = False) -> tuple[int, bool]:
     """(the race's clock where the preview's way starts, whether it starts at once after the preview). binds: the
-    old motion exceeds a torque limit under the new task. At once where the preview went far (a limit binds and
+    old motion exceeds a torque limit under the new task; held: the draft waited for the preview (HOLD_FAR_DRAFT),
+    at once after it. At once where the preview went far (a limit binds and
     the preview took FAR_PREVIEW iterations or more: the change moved the optimum far, and the draft from the old
     motion runs long), its clock then the preview's iterations, `share` each; elsewhere once the draft has run
     RACE_AFTER iterations. The 500 N pull's end +5 cm and load +20 % (previews of 59 and 81 iterations) then end
@@ -488,7 +509,7 @@ def race_start(coarse_iterations: int, binds: bool, share: float = COARSE_SHARE)
     races the draft wins (the 25 kg curl's end +2 and +5 cm, previews of 40-41 iterations; the 500 N pull's end
     +2 cm, 23) took 10-40 % longer: the two ways slow each other on two cores (docs/performance.md)."""
     clock = int(np.ceil(coarse_iterations * share))
-    if binds and coarse_iterations >= FAR_PREVIEW:
+    if held or binds and coarse_iterations >= FAR_PREVIEW:
         return clock, True
     return max(RACE_AFTER, clock), False
 
@@ -499,10 +520,13 @@ class _Race:
     counts its coarse preview's iterations `share` each, then starts the full grid at race_start's clock. The
     way that converges at the smaller clock wins, the draft's on a tie or where neither converges; a way stops
     once the other has converged at a clock it has reached (a way that ends without converging ends at
-    infinity)."""
+    infinity). held: the draft starts once the coarse preview has ended, at the preview's way's clock."""
 
-    def __init__(self, share: float = COARSE_SHARE) -> None:
+    def __init__(self, share: float = COARSE_SHARE, held: bool = False) -> None:
         self._lock = threading.Lock()
+        self.held = held                                       # the draft waits for the preview (HOLD_FAR_DRAFT)
+        self.draft_go = threading.Event()                      # ... until this: the preview's way starts
+        self.draft_clock = 0                                   # ... at this clock, the draft's too
         self.ended: dict[str, float] = {}                      # way -> its clock at its end
         self.go = threading.Event()                            # the draft's way reached RACE_AFTER, or ended
         self.share = share                                     # a coarse iteration on the race's clock
@@ -530,6 +554,8 @@ class _Race:
         with self._order:
             while True:
                 coarse, draft = self._handed.get("coarse"), self._handed.get("draft")
+                if self.held and coarse is not None:           # the draft starts after it: the preview comes first
+                    return coarse < inf
                 if coarse is not None and (draft is not None or self._at["draft"] > coarse):
                     return coarse < (inf if draft is None else draft)
                 if draft is not None and self._at["coarse"] >= draft:

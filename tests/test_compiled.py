@@ -208,8 +208,9 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
     """A warm re-solve's second thread, after the coarse preview, races the draft to the motion from the preview's
     control points (predictor._Race). Three times the load: the preview's way wins. Whichever way is slowed down
     (a sleep in its progress events), the same way wins with the same motion, to the bit; the winner's clock is
-    the smaller, and the motion meets the task. The old motion exceeds a torque limit under the new load: the
-    preview's way starts at once after a preview that went far (predictor.race_start)."""
+    the smaller, and the motion meets the task. The old motion stays within the torque limits under the new load
+    (45 % of a limit at most): the preview's way starts once the draft has run RACE_AFTER iterations
+    (predictor.race_start)."""
     p, cold = _compiled_cold(kernel_cache, monkeypatch)
     heavy = copy.deepcopy(QUICK)
     heavy["loads"][0]["mass"] *= 3
@@ -224,7 +225,8 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
     assert all(r.solver["motion_from"] == "preview" for r in runs)
     for r in runs:
         its = r.solver["iterations_best_start"]
-        start, _ = predictor.race_start(its["coarse"], binds=True)    # the tripled load exceeds a torque limit
+        assert r.data["initial_guess"]["torque_overload"] < 1
+        start, _ = predictor.race_start(its["coarse"], binds=False)
         assert start + its["from_preview"] <= its["draft"] + its.get("full", 0)  # the loser: where it was stopped
         assert r.success and r.solver["warm_start"] == "draft"
         assert its["from_preview"] == runs[0].solver["iterations_best_start"]["from_preview"]   # the winner's
@@ -233,6 +235,45 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
     again = p.predict(Task.from_dict(heavy), warm_start=runs[0], assessment=False)
     assert again.success and again.solver["warm_start"] == "duals"
     assert again.total_J == pytest.approx(runs[0].total_J, rel=1e-4)
+
+
+@needs_cc
+def test_far_beyond_a_limit_the_draft_waits_for_the_preview(kernel_cache, monkeypatch):
+    """Where the old motion is far beyond a torque limit under the new task (predictor.FAR_OVERLOAD, lowered here
+    so that QUICK's tripled load is), the coarse preview runs alone and is shown first; the draft then starts beside
+    the preview's way, at that way's clock (predictor.HOLD_FAR_DRAFT). The race decides as before: the same motion,
+    to the bit, whichever thread is slowed down, the winner's clock the smaller."""
+    monkeypatch.setattr(predictor, "FAR_OVERLOAD", 0.4)
+    p, cold = _compiled_cold(kernel_cache, monkeypatch)
+    heavy = copy.deepcopy(QUICK)
+    heavy["loads"][0]["mass"] *= 3
+    runs = []
+    for slow in (None, ("draft", "full"), ("from_preview",)):
+        events: list = []
+        seen: list = []
+
+        def progress(event: dict, slow=slow, events=events) -> None:
+            events.append(event["phase"])
+            if slow is not None and event["phase"] in slow:
+                time.sleep(0.004)
+        r = p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False, progress=progress,
+                      preview=lambda res, seen=seen: seen.append(res.solver["stage"]))
+        assert r.success and r.data["initial_guess"]["torque_overload"] > predictor.FAR_OVERLOAD
+        assert seen[0] == "coarse"
+        last_coarse = len(events) - events[::-1].index("coarse")
+        assert "coarse" in events and "draft" in events and "draft" not in events[:last_coarse]   # alone
+        its = r.solver["iterations_best_start"]
+        start, at_once = predictor.race_start(its["coarse"], binds=False, held=True)
+        assert at_once and start == int(np.ceil(its["coarse"] * predictor.COARSE_SHARE))
+        ways = {"preview": start + its["from_preview"], "draft": start + its["draft"] + its.get("full", 0)}
+        assert ways[r.solver["motion_from"]] <= min(ways.values())       # the loser: where it was stopped
+        runs.append(r)
+    for r in runs:
+        assert r.solver["motion_from"] == runs[0].solver["motion_from"]
+        winner = ("from_preview",) if r.solver["motion_from"] == "preview" else ("draft", "full")
+        its, first = r.solver["iterations_best_start"], runs[0].solver["iterations_best_start"]
+        assert [its.get(k) for k in winner] == [first.get(k) for k in winner]   # the loser: where it was stopped
+        assert np.array_equal(r.q, runs[0].q) and r.total_J == runs[0].total_J
 
 
 def test_the_coarse_preview_is_shown_first_only_where_it_ends_at_a_smaller_clock():
