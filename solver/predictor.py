@@ -427,6 +427,8 @@ class Predictor:
             if race is not None and race.held:                 # the draft waits for the preview (HOLD_FAR_DRAFT)
                 race.draft_go.wait()
                 clock = race.draft_clock
+                if self._cancel.is_set():                      # stopped during the preview: no draft
+                    raise PredictionCancelled("the solve was stopped on request")
             for phase, nlp, state in phases:
                 ended = run(phase, nlp, state, P, clock if race is not None else None)
                 if ended is None:                              # beaten by the preview's way

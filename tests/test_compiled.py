@@ -276,6 +276,30 @@ def test_far_beyond_a_limit_the_draft_waits_for_the_preview(kernel_cache, monkey
         assert np.array_equal(r.q, runs[0].q) and r.total_J == runs[0].total_J
 
 
+@needs_cc
+def test_a_held_draft_is_cancelled_with_its_preview(kernel_cache, monkeypatch):
+    """Cancelling a heavier load's re-solve while its coarse preview runs alone and the draft waits for it
+    (predictor.HOLD_FAR_DRAFT): predict() raises PredictionCancelled, no draft iteration runs, no thread is left
+    behind, and the Predictor solves again at once."""
+    monkeypatch.setattr(predictor, "FAR_OVERLOAD", 0.4)
+    p, cold = _compiled_cold(kernel_cache, monkeypatch)
+    heavy = copy.deepcopy(QUICK)
+    heavy["loads"][0]["mass"] *= 3
+    phases: list = []
+
+    def progress(event: dict) -> None:
+        phases.append(event["phase"])
+        if event["phase"] == "coarse" and event["iteration"] == 3:
+            p.cancel()
+    before = threading.active_count()
+    with pytest.raises(predictor.PredictionCancelled):
+        p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False, progress=progress,
+                  preview=lambda r: None)
+    assert set(phases) == {"coarse"} and threading.active_count() == before
+    again = p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False)
+    assert again.success
+
+
 def test_the_coarse_preview_is_shown_first_only_where_it_ends_at_a_smaller_clock():
     """_Race.coarse_first: the coarse preview is handed over, before the draft, where its clock at its end is the
     smaller; the call waits until the clocks decide it, whichever thread is ahead."""
