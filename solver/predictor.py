@@ -385,12 +385,13 @@ class Predictor:
 
             def second() -> None:
                 try:
-                    ahead()
+                    preview_way()
                 finally:
                     if race is not None:
-                        race.draft_go.set()
+                        race.draft_go.set()                    # a held draft never waits for a way that ended
 
-            def ahead() -> None:
+            def preview_way() -> None:
+                """The coarse preview, then (in a race) the full grid from its state."""
                 try:
                     done = run(*phases[0], P, 0 if race is not None else None)
                 finally:

@@ -261,7 +261,7 @@ def test_far_beyond_a_limit_the_draft_waits_for_the_preview(kernel_cache, monkey
         assert r.success and r.data["initial_guess"]["torque_overload"] > predictor.FAR_OVERLOAD
         assert seen[0] == "coarse"
         last_coarse = len(events) - events[::-1].index("coarse")
-        assert "coarse" in events and "draft" in events and "draft" not in events[:last_coarse]   # alone
+        assert "draft" in events and "draft" not in events[:last_coarse]           # the preview alone first
         its = r.solver["iterations_best_start"]
         start, at_once = predictor.race_start(its["coarse"], binds=False, held=True)
         assert at_once and start == int(np.ceil(its["coarse"] * predictor.COARSE_SHARE))
@@ -272,7 +272,7 @@ def test_far_beyond_a_limit_the_draft_waits_for_the_preview(kernel_cache, monkey
         assert r.solver["motion_from"] == runs[0].solver["motion_from"]
         winner = ("from_preview",) if r.solver["motion_from"] == "preview" else ("draft", "full")
         its, first = r.solver["iterations_best_start"], runs[0].solver["iterations_best_start"]
-        assert [its.get(k) for k in winner] == [first.get(k) for k in winner]   # the loser: where it was stopped
+        assert [its.get(k) for k in winner] == [first.get(k) for k in winner]   # the winner's iterations
         assert np.array_equal(r.q, runs[0].q) and r.total_J == runs[0].total_J
 
 
