@@ -487,9 +487,10 @@ COARSE_SHARE = 1 / 3
 TARGET_COST = 0.25
 # Where the old motion is far beyond a torque limit under the new task (FAR_OVERLOAD: a heavier load), the draft
 # waits for the coarse preview, which runs alone, and then starts beside the preview's way at its clock (at once
-# after the preview, race_start). Beside the draft the preview's iterations took 1.3-1.8 times as long on this
-# machine's two cores: the heavy tasks' heavier loads preview 0.04-0.13 s sooner (the 500 N pull's load +20 %
-# 0.33 s against 0.37 s), their motions as soon or up to 0.4 s later where the draft runs long (docs/performance.md).
+# after the preview, race_start). Beside the draft the preview took 10-30 % longer on this machine's two cores
+# (up to 1.8 times in single runs): the heavy tasks' heavier loads preview up to 0.13 s sooner (the 500 N pull's
+# load +20 % 0.33 s against 0.37 s), their motions as soon or up to 0.4 s later where the draft runs long
+# (docs/performance.md).
 HOLD_FAR_DRAFT = True
 
 
