@@ -11,6 +11,7 @@ import os
 import platform
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -51,6 +52,17 @@ def _bound():
 
 def _spec(bound):
     return Predictor()._spec(bound, len(bound.task.times))
+
+
+def _slowed(phases: tuple[str, ...] | None, seen: list | None = None) -> Callable[[dict], None]:
+    """A progress callback that sleeps 4 ms at each iteration of `phases` (None: of none), to slow that thread of a
+    race, and records every event's phase in `seen`."""
+    def progress(event: dict) -> None:
+        if seen is not None:
+            seen.append(event["phase"])
+        if phases is not None and event["phase"] in phases:
+            time.sleep(0.004)
+    return progress
 
 
 def _compiled_cold(kernel_cache, monkeypatch) -> tuple[Predictor, object]:
@@ -216,10 +228,7 @@ def test_the_race_to_the_motion_is_decided_by_iterations_not_by_timing(kernel_ca
     heavy["loads"][0]["mass"] *= 3
     out = {}
     for slow in (None, ("draft", "full"), ("from_preview",)):
-        def progress(event: dict, slow=slow) -> None:
-            if slow is not None and event["phase"] in slow:
-                time.sleep(0.004)
-        out[slow] = p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False, progress=progress,
+        out[slow] = p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False, progress=_slowed(slow),
                               preview=lambda r: None)
     runs = list(out.values())
     assert all(r.solver["motion_from"] == "preview" for r in runs)
@@ -251,12 +260,7 @@ def test_far_beyond_a_limit_the_draft_waits_for_the_preview(kernel_cache, monkey
     for slow in (None, ("draft", "full"), ("from_preview",)):
         events: list = []
         seen: list = []
-
-        def progress(event: dict, slow=slow, events=events) -> None:
-            events.append(event["phase"])
-            if slow is not None and event["phase"] in slow:
-                time.sleep(0.004)
-        r = p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False, progress=progress,
+        r = p.predict(Task.from_dict(heavy), warm_start=cold, assessment=False, progress=_slowed(slow, events),
                       preview=lambda res, seen=seen: seen.append(res.solver["stage"]))
         assert r.success and r.data["initial_guess"]["torque_overload"] > predictor.FAR_OVERLOAD
         assert seen[0] == "coarse"
@@ -342,11 +346,8 @@ def test_a_coarse_preview_that_would_come_after_the_draft_is_not_shown(kernel_ca
         monkeypatch.setattr(predictor, "COARSE_SHARE", share)
         runs = []
         for slow in (None, ("coarse",), ("draft", "full")):
-            def progress(event: dict, slow=slow) -> None:
-                if slow is not None and event["phase"] in slow:
-                    time.sleep(0.004)
             seen: list = []
-            r = p.predict(Task.from_dict(moved), warm_start=cold, assessment=False, progress=progress,
+            r = p.predict(Task.from_dict(moved), warm_start=cold, assessment=False, progress=_slowed(slow),
                           preview=lambda res: seen.append(res.solver["stage"]))
             assert seen == stages and r.success
             runs.append(r)
